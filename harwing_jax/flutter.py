@@ -1,0 +1,368 @@
+"""Eigen-analysis against airspeed: tracked root loci, flutter and divergence (SPEC 8).
+
+Works on any linear system of the airspeed, i.e. any pytree with ``state_matrix(speed)``:
+the open-loop :class:`~harwing_jax.aeroelastic.Aeroelastic` plant or a
+:class:`~harwing_jax.control.ClosedLoop`.
+
+The flutter speed is the lowest speed at which an oscillatory eigenvalue crosses into
+Re > 0. It is bracketed on a speed grid, refined by bisection to machine precision and
+differentiated by the implicit function theorem on Re lambda(U, theta) = 0:
+
+    dU*/dtheta = -Re(w^H A_theta v) / Re(w^H A_U v),   (w^H v = 1)
+
+with the left and right eigenvectors w, v of the critical eigenvalue, so gradients cost one
+extra pair of matrix JVPs and never differentiate through the eigen-solver or the search.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+from jaxtyping import Array, Bool, Complex, Float, Int, PyTree
+
+__all__ = [
+    "FlutterStatus",
+    "CriticalPoint",
+    "Sweep",
+    "critical_point",
+    "eigen_sweep",
+    "track_modes",
+]
+
+# LAPACK returns real eigenvalues of a real matrix with an imaginary part of exactly zero;
+# this relative threshold only keeps the two members of a barely split pair apart.
+_OSC_TOL = 1e-9
+# Fixed-count bisection halves the bracketing grid interval down to below machine precision
+# (2^-60 of it). A fixed count keeps it vmappable with no runtime error branch; optimistix's
+# Bisection also demands |f| < atol, which roundoff in Re(lambda) cannot always meet.
+_BISECTIONS = 60
+
+
+class FlutterStatus(enum.IntEnum):
+    FOUND = 0
+    STABLE_IN_RANGE = 1
+    UNSTABLE_AT_MIN = 2
+
+
+STATUS_MESSAGES = {
+    FlutterStatus.FOUND: "found",
+    FlutterStatus.STABLE_IN_RANGE: "no crossing into Re > 0 in the searched speed range",
+    FlutterStatus.UNSTABLE_AT_MIN: "already unstable at the lowest searched speed",
+}
+
+
+def _oscillatory(eigs: Complex[Array, " n"]) -> Bool[Array, " n"]:
+    return jnp.abs(eigs.imag) > _OSC_TOL * (1.0 + jnp.abs(eigs))
+
+
+def flutter_margin(eigs: Complex[Array, " n"]) -> Float[Array, ""]:
+    """Largest real part among the oscillatory eigenvalues (1/s)."""
+    return jnp.max(jnp.where(_oscillatory(eigs), eigs.real, -jnp.inf))
+
+
+def divergence_margin(eigs: Complex[Array, " n"]) -> Float[Array, ""]:
+    """Largest real part among the real eigenvalues (1/s)."""
+    return jnp.max(jnp.where(_oscillatory(eigs), -jnp.inf, eigs.real))
+
+
+def _no_grad(tree: PyTree) -> PyTree:
+    return jtu.tree_map(
+        lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree
+    )
+
+
+def _eigvals(system, speed):
+    return jnp.linalg.eigvals(system.state_matrix(speed))
+
+
+def _bracket(system, lo, hi, n_grid: int, margin):
+    """First grid interval [a, b] with margin(a) < 0 <= margin(b), and a status."""
+    speeds = jnp.linspace(lo, hi, n_grid)
+    g = jax.vmap(lambda U: margin(_eigvals(system, U)))(speeds)
+    unstable = g >= 0.0
+    crossing = unstable[1:] & ~unstable[:-1]
+    k = jnp.argmax(crossing)
+    status = jnp.where(
+        unstable[0],
+        FlutterStatus.UNSTABLE_AT_MIN,
+        jnp.where(jnp.any(crossing), FlutterStatus.FOUND, FlutterStatus.STABLE_IN_RANGE),
+    )
+    return speeds[k], speeds[k + 1], status
+
+
+def _bisect(system, a, b, margin):
+    def body(_, ab):
+        a, b = ab
+        m = 0.5 * (a + b)
+        neg = margin(_eigvals(system, m)) < 0.0
+        return jnp.where(neg, m, a), jnp.where(neg, b, m)
+
+    a, b = jax.lax.fori_loop(0, _BISECTIONS, body, (a, b))
+    return 0.5 * (a + b)
+
+
+def _critical_index(eigs):
+    # The upper member (Im > 0) of the pair that crossed.
+    upper = _oscillatory(eigs) & (eigs.imag > 0)
+    return jnp.argmax(jnp.where(upper, eigs.real, -jnp.inf))
+
+
+@eqx.filter_custom_jvp
+def _refine(system, a, b):
+    """Flutter speed (m/s) and frequency (rad/s) inside the bracket [a, b]."""
+    U = _bisect(system, a, b, flutter_margin)
+    eigs = _eigvals(system, U)
+    return U, eigs[_critical_index(eigs)].imag
+
+
+def _eigen_pair(A, lam):
+    # Left and right null vectors of A - lam I from one SVD: robust even where other
+    # eigenvalues (the Na copies of each lag pole) are nearly repeated.
+    u, _, vh = jnp.linalg.svd(A - lam * jnp.eye(A.shape[0]))
+    return u[:, -1], jnp.conj(vh[-1])
+
+
+@_refine.def_jvp
+def _refine_jvp(primals, tangents):
+    system, a, b = primals
+    t_system, _, _ = tangents
+    U, omega = _refine(system, a, b)
+    A = system.state_matrix(U)
+    eigs = jnp.linalg.eigvals(A)
+    lam = eigs[_critical_index(eigs)]
+    w, v = _eigen_pair(A, lam)
+    scale = jnp.vdot(w, v)
+
+    def rayleigh(dA):
+        return jnp.vdot(w, dA @ v) / scale
+
+    dA_U = jax.jvp(system.state_matrix, (U,), (jnp.ones_like(U),))[1]
+    dlam_U = rayleigh(dA_U)
+    if t_system is None:
+        return (U, omega), (jnp.zeros_like(U), jnp.zeros_like(omega))
+    dA_p = eqx.filter_jvp(lambda s: s.state_matrix(U), (system,), (t_system,))[1]
+    dlam_p = rayleigh(dA_p)
+    dU = -dlam_p.real / dlam_U.real
+    domega = dlam_p.imag + dlam_U.imag * dU
+    return (U, omega), (dU, domega)
+
+
+class CriticalPoint(eqx.Module):
+    """Flutter and divergence of one linear system over one speed range."""
+
+    flutter_speed: Float[Array, ""]
+    """m/s; NaN unless ``flutter_status`` is FOUND. Differentiable."""
+    flutter_frequency: Float[Array, ""]
+    """rad/s at the flutter speed; NaN unless found. Differentiable."""
+    flutter_status: Int[Array, ""]
+    divergence_speed: Float[Array, ""]
+    """m/s; NaN unless ``divergence_status`` is FOUND."""
+    divergence_status: Int[Array, ""]
+
+
+def critical_point(
+    system: PyTree, speed_min: Array, speed_max: Array, n_speeds: int = 200
+) -> CriticalPoint:
+    """Flutter (oscillatory crossing) and divergence (real crossing) in [min, max]."""
+    lo = jnp.asarray(speed_min, float)
+    hi = jnp.asarray(speed_max, float)
+    frozen = _no_grad(system)
+    a, b, f_status = _bracket(frozen, lo, hi, n_speeds, flutter_margin)
+    U, omega = _refine(system, jax.lax.stop_gradient(a), jax.lax.stop_gradient(b))
+    found = f_status == FlutterStatus.FOUND
+    da, db, d_status = _bracket(frozen, lo, hi, n_speeds, divergence_margin)
+    Ud = _bisect(frozen, da, db, divergence_margin)
+    nan = jnp.nan
+    return CriticalPoint(
+        flutter_speed=jnp.where(found, U, nan),
+        flutter_frequency=jnp.where(found, omega, nan),
+        flutter_status=f_status,
+        divergence_speed=jnp.where(d_status == FlutterStatus.FOUND, Ud, nan),
+        divergence_status=d_status,
+    )
+
+
+def _greedy_match(previous: Array, current: Array) -> Int[Array, " n"]:
+    """perm with current[perm] closest to previous, pairs taken closest first.
+
+    Greedy global-minimum matching rather than an optimal assignment: it is exact whenever
+    branches are resolved by the speed step, runs under vmap/scan, and needs no scipy.
+    """
+    n = previous.shape[0]
+    d = jnp.abs(previous[:, None] - current[None, :])
+
+    def body(_, carry):
+        d, perm = carry
+        flat = jnp.argmin(d)
+        i, j = flat // n, flat % n
+        perm = perm.at[i].set(j)
+        d = d.at[i, :].set(jnp.inf).at[:, j].set(jnp.inf)
+        return d, perm
+
+    _, perm = jax.lax.fori_loop(0, n, body, (d, jnp.zeros(n, dtype=int)))
+    return perm
+
+
+def track_modes(eigs: Complex[Array, "n_speeds n"]) -> Complex[Array, "n_speeds n"]:
+    """Reorder each row so that column j follows one branch across the speeds.
+
+    The first row is sorted by frequency; each later row is matched to a linear prediction
+    from the two rows before it, so that crossing branches keep their identity.
+    """
+    first = eigs[0][jnp.lexsort((eigs[0].real, eigs[0].imag))]
+
+    def step(carry, row):
+        prev2, prev = carry
+        guess = 2.0 * prev - prev2
+        row = row[_greedy_match(guess, row)]
+        return (prev, row), row
+
+    _, rest = jax.lax.scan(step, (first, first), eigs[1:])
+    return jnp.concatenate([first[None], rest], axis=0)
+
+
+class Sweep(eqx.Module):
+    """Eigenvalues over a speed grid, branch by branch."""
+
+    speeds: Float[Array, " n_speeds"]
+    """m/s."""
+    eigenvalues: Complex[Array, "n_speeds n_states"]
+    """1/s, tracked: column j is one branch."""
+
+    @property
+    def frequency_hz(self) -> Float[Array, "n_speeds n_states"]:
+        return jnp.abs(self.eigenvalues.imag) / (2.0 * jnp.pi)
+
+    @property
+    def damping_ratio(self) -> Float[Array, "n_speeds n_states"]:
+        """zeta = -Re(lambda)/|lambda| (V-g diagrams show g = 2 zeta)."""
+        return -self.eigenvalues.real / jnp.maximum(jnp.abs(self.eigenvalues), 1e-300)
+
+    @property
+    def oscillatory(self) -> Bool[Array, "n_speeds n_states"]:
+        return _oscillatory(self.eigenvalues)
+
+
+def eigen_sweep(system: PyTree, speeds: Float[Array, " n_speeds"]) -> Sweep:
+    """Eigenvalues of ``system.state_matrix(U)`` for every U, vmapped, then tracked."""
+    speeds = jnp.asarray(speeds, float)
+    eigs = jax.vmap(lambda U: _eigvals(system, U))(speeds)
+    return Sweep(speeds=speeds, eigenvalues=track_modes(eigs))
+
+
+# ----------------------------------------------------------------------------------------
+# The configuration-level API: validate in Python, then one jitted core.
+
+
+class FlutterReport(eqx.Module):
+    """Plain-Python summary of one flutter analysis of a configuration."""
+
+    control: str
+    flutter_speed_m_s: float | None
+    flutter_frequency_hz: float | None
+    divergence_speed_m_s: float | None
+    found: bool
+    reason: str
+    divergence_reason: str
+    speed_min: float
+    speed_max: float
+
+    def to_dict(self) -> dict:
+        return {
+            "control": self.control,
+            "found": self.found,
+            "reason": self.reason,
+            "flutter_speed_m_s": self.flutter_speed_m_s,
+            "flutter_frequency_hz": self.flutter_frequency_hz,
+            "divergence_speed_m_s": self.divergence_speed_m_s,
+            "divergence_reason": self.divergence_reason,
+            "speed_range_m_s": [self.speed_min, self.speed_max],
+        }
+
+
+def _is_concrete(tree) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in jtu.tree_leaves(tree))
+
+
+def _search_range(cfg, speed_min, speed_max):
+    lo = cfg.flutter.speed_min if speed_min is None else speed_min
+    hi = cfg.flutter.speed_max if speed_max is None else speed_max
+    for key, v in (("--speed-min", lo), ("--speed-max", hi)):
+        if _is_concrete(v) and not (jnp.isfinite(v) and v > 0):
+            raise ValueError(f"{key} = {v} is invalid: must be a finite speed > 0 m/s")
+    if _is_concrete((lo, hi)) and not lo < hi:
+        raise ValueError(f"--speed-max = {hi} is invalid: must exceed --speed-min = {lo} m/s")
+    return lo, hi
+
+
+def _prepare(cfg, control):
+    from .config import validate
+    from .control import check_control
+
+    if _is_concrete(cfg):
+        validate(cfg)
+    check_control(cfg, control)
+
+
+@eqx.filter_jit
+def _critical_point_of(cfg, control: str, lo, hi):
+    from .control import make_system
+
+    return critical_point(make_system(cfg, control), lo, hi, cfg.flutter.n_speeds)
+
+
+def flutter_point(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> CriticalPoint:
+    """The (differentiable) critical point of ``cfg`` closed by ``control``.
+
+    ``speed_min``/``speed_max`` default to the preset's search range ``cfg.flutter``.
+    """
+    _prepare(cfg, control)
+    lo, hi = _search_range(cfg, speed_min, speed_max)
+    return _critical_point_of(cfg, control, jnp.asarray(lo, float), jnp.asarray(hi, float))
+
+
+def flutter(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> FlutterReport:
+    """Flutter and divergence speeds of a configuration, as plain numbers."""
+    from .params import as_arrays
+
+    lo, hi = _search_range(cfg, speed_min, speed_max)
+    cp = flutter_point(as_arrays(cfg), control, speed_min=lo, speed_max=hi)
+    f_status = FlutterStatus(int(cp.flutter_status))
+    d_status = FlutterStatus(int(cp.divergence_status))
+    found = f_status == FlutterStatus.FOUND
+    return FlutterReport(
+        control=control,
+        flutter_speed_m_s=float(cp.flutter_speed) if found else None,
+        flutter_frequency_hz=float(cp.flutter_frequency) / (2 * jnp.pi) if found else None,
+        divergence_speed_m_s=(
+            float(cp.divergence_speed) if d_status == FlutterStatus.FOUND else None
+        ),
+        found=bool(found),
+        reason=STATUS_MESSAGES[f_status],
+        divergence_reason=STATUS_MESSAGES[d_status],
+        speed_min=float(lo),
+        speed_max=float(hi),
+    )
+
+
+@eqx.filter_jit
+def _speed_gradient(cfg, control: str, lo, hi):
+    def speed(c):
+        from .control import make_system
+
+        return critical_point(make_system(c, control), lo, hi, c.flutter.n_speeds).flutter_speed
+
+    return eqx.filter_value_and_grad(speed)(cfg)
+
+
+def flutter_speed_gradient(cfg, control: str = "none", *, speed_min=None, speed_max=None):
+    """Flutter speed (m/s) and its gradient as a Config-shaped pytree (exact, implicit)."""
+    from .params import as_arrays
+
+    _prepare(cfg, control)
+    lo, hi = _search_range(cfg, speed_min, speed_max)
+    return _speed_gradient(as_arrays(cfg), control, jnp.asarray(lo, float), jnp.asarray(hi, float))
