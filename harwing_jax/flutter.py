@@ -366,3 +366,121 @@ def flutter_speed_gradient(cfg, control: str = "none", *, speed_min=None, speed_
     _prepare(cfg, control)
     lo, hi = _search_range(cfg, speed_min, speed_max)
     return _speed_gradient(as_arrays(cfg), control, jnp.asarray(lo, float), jnp.asarray(hi, float))
+
+
+class Calibration(eqx.Module):
+    """Result of :func:`calibrate_stiffness_factor`."""
+
+    factor: float
+    """F: multiply k_h, k_alpha, k_beta (and the hinge spring) of the base by this."""
+    flutter_speed_m_s: float
+    """Flutter speed of the scaled wing (the target, to solver precision)."""
+    flutter_frequency_hz: float
+    newton_steps: int
+    initial_factor: float
+    """The starting guess (target/U_f)^2 from the base wing's own flutter speed."""
+
+
+def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") -> Calibration:
+    """F such that the wing with stiffnesses times F flutters at ``target_speed`` (m/s).
+
+    Newton on log U_f(log F) = log target, with the exact implicit derivative of the flutter
+    speed. For this model U_f is exactly proportional to sqrt(F), so the starting guess
+    (target/U_f(1))^2 is already the answer and Newton confirms it in one or two steps; the
+    search range is scaled by sqrt(F/F0) to follow the flutter point.
+    """
+    import optimistix as optx
+
+    from .control import make_system
+    from .params import as_arrays, scale_stiffness
+
+    if not (jnp.isfinite(target_speed) and target_speed > 0):
+        raise ValueError(
+            f"--target-flutter-speed = {target_speed} is invalid: must be a finite speed > 0 m/s"
+        )
+    base = flutter(cfg, control)
+    if not base.found:
+        raise ValueError(
+            f"calibrate: the base configuration has no flutter in [{base.speed_min}, "
+            f"{base.speed_max}] m/s ({base.reason}); widen --speed-min/--speed-max"
+        )
+    F0 = (target_speed / base.flutter_speed_m_s) ** 2
+    arrays = as_arrays(cfg)
+    lo0, hi0 = base.speed_min, base.speed_max
+
+    def residual(log_f, _):
+        F = jnp.exp(log_f)
+        s = jnp.sqrt(F)
+        cp = critical_point(
+            make_system(scale_stiffness(arrays, F), control), lo0 * s, hi0 * s, cfg.flutter.n_speeds
+        )
+        return jnp.log(cp.flutter_speed) - jnp.log(target_speed)
+
+    sol = optx.root_find(
+        eqx.filter_jit(residual),
+        optx.Newton(rtol=1e-13, atol=1e-13),
+        jnp.log(jnp.asarray(F0)),
+        max_steps=20,
+        throw=False,
+    )
+    if sol.result != optx.RESULTS.successful:
+        raise FloatingPointError(f"calibrate: Newton did not converge ({sol.result})")
+    F = float(jnp.exp(sol.value))
+    check = flutter(scale_stiffness(cfg, F), control, speed_min=lo0 * F**0.5, speed_max=hi0 * F**0.5)
+    return Calibration(
+        factor=F,
+        flutter_speed_m_s=check.flutter_speed_m_s,
+        flutter_frequency_hz=check.flutter_frequency_hz,
+        newton_steps=int(sol.stats["num_steps"]),
+        initial_factor=float(F0),
+    )
+
+
+@eqx.filter_jit
+def _system_of(cfg, control: str):
+    from .control import make_system
+
+    return make_system(cfg, control)
+
+
+@eqx.filter_jit
+def _eigs_of(system, speeds):
+    return jax.vmap(lambda U: _eigvals(system, U))(speeds)
+
+
+_track_jit = jax.jit(track_modes)
+
+
+def sweep(cfg, speeds, control: str = "none", *, devices: int = 1) -> Sweep:
+    """Tracked eigenvalues of ``cfg`` closed by ``control`` at each speed (m/s).
+
+    With ``devices`` > 1 the speed grid is sharded across that many JAX devices (padded to
+    a multiple of them); the eigen-solves are independent, so XLA partitions the vmap.
+    """
+    from .params import as_arrays
+
+    _prepare(cfg, control)
+    speeds = jnp.asarray(speeds, float)
+    if speeds.ndim != 1 or speeds.shape[0] < 2:
+        raise ValueError("--speeds: need at least two speeds (MIN MAX N with N >= 2)")
+    if not bool(jnp.all(jnp.isfinite(speeds)) & jnp.all(speeds >= 0)):
+        raise ValueError("--speeds: every speed must be finite and >= 0 m/s")
+    available = len(jax.devices())
+    if isinstance(devices, bool) or not isinstance(devices, int) or not 1 <= devices <= available:
+        raise ValueError(
+            f"--devices = {devices} is invalid: must be an integer in [1, {available}] "
+            "(the JAX devices visible to this process)"
+        )
+    n = speeds.shape[0]
+    grid = speeds
+    if devices > 1:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        grid = jnp.concatenate([speeds, jnp.full(((-n) % devices,), speeds[-1])])
+        mesh = Mesh(jax.devices()[:devices], ("speed",))
+        grid = jax.device_put(grid, NamedSharding(mesh, PartitionSpec("speed")))
+    # The system is assembled unsharded: only the eigen-solves are spread over devices (the
+    # replicated assembly inside a sharded program deadlocked on multi-device CPU).
+    system = _system_of(as_arrays(cfg), control)
+    eigs = jax.device_get(_eigs_of(system, grid))[:n]
+    return Sweep(speeds=speeds, eigenvalues=_track_jit(jnp.asarray(eigs)))

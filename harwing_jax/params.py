@@ -224,7 +224,7 @@ class Config(eqx.Module):
 # Stiffness factor F that makes the uncontrolled Table 1 wing flutter at 12.5 m/s.
 # Computed by `harwing calibrate --target-flutter-speed 12.5` on the literal preset;
 # tests/test_calibration.py recomputes it.
-CALIBRATED_STIFFNESS_FACTOR = 2019.0
+CALIBRATED_STIFFNESS_FACTOR = 2017.7982304010
 
 
 def _default_mr() -> MRDamper:

@@ -90,11 +90,11 @@ def mode_shapes(
     lam_l = clamped_free_roots(nh)
     w_cols, w2_cols = zip(*(_bending(X, eta) for X in lam_l))
     w = jnp.stack(w_cols, axis=-1)
-    w2 = jnp.stack(w2_cols, axis=-1) * (jnp.asarray(lam_l) / l) ** 2
-    kappa = (2 * jnp.arange(1, na + 1) - 1) * jnp.pi / (2 * l)
+    w2 = jnp.stack(w2_cols, axis=-1) * ((jnp.asarray(lam_l) / l) ** 2)[None, :]
+    kappa = ((2 * jnp.arange(1, na + 1) - 1) * jnp.pi / (2 * l))[None, :]
     phi = jnp.sin(kappa * y[:, None])
     dphi = kappa * jnp.cos(kappa * y[:, None])
-    nu = jnp.arange(nb) * jnp.pi / l
+    nu = (jnp.arange(nb) * jnp.pi / l)[None, :]
     psi = jnp.cos(nu * y[:, None])
     dpsi = -nu * jnp.sin(nu * y[:, None])
 

@@ -1,0 +1,281 @@
+"""The ``harwing`` command (SPEC 10).
+
+Exit codes: 0 success; 2 invalid input (one line on stderr naming the key); 3 numerical
+failure. With ``--json`` stdout carries exactly one JSON object; progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from .io import write_run
+
+EXIT_INVALID = 2
+EXIT_NUMERICAL = 3
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own exit code 2 is ours too; keep one line
+        self.exit(EXIT_INVALID, f"{self.prog}: {message}\n")
+
+
+def _common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007") -> None:
+    p.add_argument("--preset", default=default_preset, help=f"base preset (default {default_preset})")
+    p.add_argument("--config", metavar="FILE.toml", help="TOML file; may name its base preset")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one key (VALUE is TOML), applied last; repeatable",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--out", metavar="DIR", help="write figures, .npz, result.json, config.toml")
+
+
+def _range(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speed-min", type=float, help="lowest searched speed, m/s (preset default)")
+    p.add_argument("--speed-max", type=float, help="highest searched speed, m/s (preset default)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="harwing",
+        description="Flutter of a high-aspect-ratio wing with aileron and hinge dampers.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("flutter", help="flutter and divergence speed of one configuration")
+    _common(p)
+    _range(p)
+    p.add_argument(
+        "--control",
+        default="none",
+        choices=["none", "passive", "clipped", "active"],
+        help="none, or passive viscous hinge dampers of dampers.viscous_size at "
+        "dampers.positions (clipped and active come with the LQG layer)",
+    )
+    p.add_argument(
+        "--gradient",
+        action="store_true",
+        help="d(flutter speed)/d(key) for every float of [wing], [air], [dampers]",
+    )
+
+    p = sub.add_parser("sweep", help="eigenvalues against speed, with figures")
+    _common(p)
+    p.add_argument(
+        "--speeds",
+        nargs=3,
+        metavar=("MIN", "MAX", "N"),
+        help="speed grid in m/s (default: the preset's search range, 300 points)",
+    )
+    p.add_argument("--devices", type=int, default=1, help="shard the sweep over N devices")
+    p.add_argument("--control", default="none", choices=["none", "passive"])
+
+    p = sub.add_parser(
+        "calibrate",
+        help="stiffness factor F that puts the flutter speed at a target",
+        description="Finds F (all stiffnesses times F) by Newton on the differentiable "
+        "flutter speed. The default base is the literal Table 1 wing, whose F the "
+        "hu-zhou-2007 preset stores.",
+    )
+    _common(p, default_preset="hu-zhou-2007-literal")
+    _range(p)
+    p.add_argument("--target-flutter-speed", type=float, default=12.5, help="m/s (default 12.5)")
+
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures and the comparison table")
+    _common(p)
+    p.set_defaults(out="harwing-results")
+    return parser
+
+
+def _load(args):
+    from .config import load_config
+
+    return load_config(args.preset, args.config, args.sets)
+
+
+def _progress(msg: str) -> None:
+    print(f"[harwing] {msg}", file=sys.stderr, flush=True)
+
+
+def _design(cfg) -> dict:
+    return {
+        "damper_positions_m": np.asarray(cfg.dampers.positions).tolist(),
+        "viscous_size": np.asarray(cfg.dampers.viscous_size).tolist(),
+    }
+
+
+def cmd_flutter(args) -> dict:
+    from .config import flat_float_keys, get_value
+    from .flutter import flutter, flutter_speed_gradient
+
+    cfg = _load(args)
+    rep = flutter(cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max)
+    result = {"preset": cfg.name, **rep.to_dict(), **_design(cfg)}
+    if args.gradient:
+        if not rep.found:
+            result["gradient"] = None
+        else:
+            _, grad = flutter_speed_gradient(
+                cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max
+            )
+            result["gradient"] = {
+                k: float(np.asarray(get_value(grad, k))) for k in flat_float_keys(cfg)
+            }
+    if args.out:
+        write_run(args.out, cfg, result)
+    return result
+
+
+def _sweep_speeds(args, cfg):
+    if args.speeds is None:
+        return float(cfg.flutter.speed_min), float(cfg.flutter.speed_max), 300
+    lo, hi, n = args.speeds
+    try:
+        lo, hi = float(lo), float(hi)
+    except ValueError:
+        raise ValueError("--speeds: MIN and MAX must be numbers (m/s)") from None
+    try:
+        n = int(n)
+    except ValueError:
+        raise ValueError("--speeds: N must be an integer >= 2") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+        raise ValueError(f"--speeds: need 0 <= MIN < MAX, got {lo} {hi}")
+    if not 2 <= n <= 100_000:
+        raise ValueError(f"--speeds: N = {n} is invalid: must lie in [2, 100000]")
+    return lo, hi, n
+
+
+def cmd_sweep(args) -> dict:
+    from .flutter import flutter, sweep
+    from .plots import save_sweep_figures
+
+    cfg = _load(args)
+    lo, hi, n = _sweep_speeds(args, cfg)
+    speeds = np.linspace(lo, hi, n)
+    _progress(f"sweeping {n} speeds in [{lo:g}, {hi:g}] m/s on {args.devices} device(s)")
+    sw = sweep(cfg, speeds, args.control, devices=args.devices)
+    rep = flutter(cfg, args.control, speed_min=max(lo, 1e-6), speed_max=hi)
+    result = {
+        "preset": cfg.name,
+        "control": args.control,
+        "flutter_speed_m_s": rep.flutter_speed_m_s,
+        "flutter_frequency_hz": rep.flutter_frequency_hz,
+        "divergence_speed_m_s": rep.divergence_speed_m_s,
+        "found": rep.found,
+        "reason": rep.reason,
+        "n_speeds": n,
+        "devices": args.devices,
+    }
+    if args.out:
+        eigs = np.asarray(sw.eigenvalues)
+        write_run(
+            args.out,
+            cfg,
+            result,
+            speeds=np.asarray(sw.speeds),
+            eigenvalues=eigs,
+            frequency_hz=np.asarray(sw.frequency_hz),
+            damping_ratio=np.asarray(sw.damping_ratio),
+        )
+        paths = save_sweep_figures(
+            args.out,
+            np.asarray(sw.speeds),
+            eigs,
+            flutter_speed=rep.flutter_speed_m_s,
+            divergence_speed=rep.divergence_speed_m_s,
+            title=cfg.name,
+        )
+        result["figures"] = [p.name for p in paths]
+    return result
+
+
+def cmd_calibrate(args) -> dict:
+    import dataclasses
+
+    from .flutter import calibrate_stiffness_factor
+    from .params import CALIBRATED_STIFFNESS_FACTOR, FlutterSearch
+
+    cfg = _load(args)
+    if args.speed_min is not None or args.speed_max is not None:
+        lo = cfg.flutter.speed_min if args.speed_min is None else args.speed_min
+        hi = cfg.flutter.speed_max if args.speed_max is None else args.speed_max
+        cfg = dataclasses.replace(
+            cfg, flutter=FlutterSearch(lo, hi, n_speeds=cfg.flutter.n_speeds)
+        )
+    _progress(f"calibrating {cfg.name} to a flutter speed of {args.target_flutter_speed} m/s")
+    cal = calibrate_stiffness_factor(cfg, args.target_flutter_speed)
+    result = {
+        "preset": cfg.name,
+        "target_flutter_speed_m_s": args.target_flutter_speed,
+        "stiffness_factor": cal.factor,
+        "initial_factor": cal.initial_factor,
+        "newton_steps": cal.newton_steps,
+        "flutter_speed_m_s": cal.flutter_speed_m_s,
+        "flutter_frequency_hz": cal.flutter_frequency_hz,
+        "stored_factor_hu_zhou_2007": CALIBRATED_STIFFNESS_FACTOR,
+        "factor_over_4pi2_mass": cal.factor / (4 * np.pi**2 * cfg.wing.mass),
+    }
+    if args.out:
+        write_run(args.out, cfg, result)
+    return result
+
+
+def cmd_reproduce(args) -> dict:
+    from .reproduce import reproduce
+
+    return reproduce(args, _load(args), progress=_progress)
+
+
+COMMANDS = {
+    "flutter": cmd_flutter,
+    "sweep": cmd_sweep,
+    "calibrate": cmd_calibrate,
+    "reproduce": cmd_reproduce,
+}
+
+
+def _human(result: dict) -> str:
+    lines = []
+    for k, v in result.items():
+        if isinstance(v, dict):
+            lines.append(f"{k}:")
+            lines.extend(f"  {kk}: {vv}" for kk, vv in v.items())
+        else:
+            lines.append(f"{k}: {v}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    args = build_parser().parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        result = COMMANDS[args.command](args)
+    except ValueError as e:
+        print(f"harwing {args.command}: {e}", file=sys.stderr)
+        return EXIT_INVALID
+    except (FloatingPointError, ArithmeticError) as e:
+        print(f"harwing {args.command}: numerical failure: {e}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    from .io import jsonable
+
+    if args.json:
+        print(json.dumps(jsonable(result)))
+    else:
+        print(_human(result))
+    _progress(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

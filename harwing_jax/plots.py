@@ -1,0 +1,317 @@
+"""Publication-style figures of an eigenvalue sweep (Hu & Zhou 2007, Fig. 3; V-g and V-f).
+
+Every function takes plain arrays, ``speeds`` (n,) in m/s and tracked ``eigenvalues``
+(n, m) in 1/s with column j one branch (:func:`harwing_jax.flutter.eigen_sweep`), so the
+plots need neither JAX nor a system object and can be drawn from saved sweeps.
+
+A branch is *oscillatory* at a speed where |Im| > 1e-9 (1 + |lambda|), the same test as
+:mod:`harwing_jax.flutter`; a branch oscillatory anywhere is a structural mode, one that is
+real everywhere is an aerodynamic lag pole. The two members of a conjugate pair share a colour
+and one legend entry, numbered by frequency at the lowest speed.
+
+Figures are :class:`matplotlib.figure.Figure` objects not registered with pyplot, so
+returning them never leaks pyplot state; the Agg backend is selected so that importing
+this module works headless (it switches pyplot's backend if pyplot is already in use).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import uuid
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from numpy.typing import ArrayLike  # noqa: E402
+
+__all__ = [
+    "real_part_figure",
+    "root_locus_figure",
+    "vg_figure",
+    "vf_figure",
+    "save_sweep_figures",
+]
+
+_OSC_TOL = 1e-9  # as harwing_jax.flutter._OSC_TOL
+_FIGSIZE = (6.4, 4.0)
+_THIN = dict(color="0.6", lw=0.6, zorder=1)
+
+
+def _as_arrays(speeds: ArrayLike, eigenvalues: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Plain numpy copies (accepts JAX arrays), with the shapes checked once here."""
+    u = np.asarray(speeds, dtype=float)
+    lam = np.asarray(eigenvalues, dtype=complex)
+    if u.ndim != 1 or u.size < 2 or lam.ndim != 2 or lam.shape[0] != u.size:
+        raise ValueError(
+            f"need speeds (n,), n >= 2, and eigenvalues (n, m); got {u.shape}, {lam.shape}"
+        )
+    return u, lam
+
+
+def _oscillatory(lam: np.ndarray) -> np.ndarray:
+    return np.abs(lam.imag) > _OSC_TOL * (1.0 + np.abs(lam))
+
+
+def _conjugate_gap(lam: np.ndarray, osc: np.ndarray, j: int, k: int) -> float:
+    """How far branch j is from the conjugate of branch k where both oscillate (inf: never)."""
+    both = osc[:, j] & osc[:, k]
+    return float(np.abs(lam[both, j] - np.conj(lam[both, k])).max()) if both.any() else np.inf
+
+
+def _modes(u: np.ndarray, lam: np.ndarray) -> tuple[dict[int, str], dict[int, str]]:
+    """Colour of every oscillatory branch and legend label of one member per pair.
+
+    The upper members (Im > 0 where oscillatory) are numbered by their frequency at the
+    first speed where they oscillate (the legend title's speed, unless the label says
+    otherwise); a lower member takes the colour of the upper whose conjugate it tracks, so
+    a pair reads as one mode even where it splits into two real roots.
+    """
+    osc = _oscillatory(lam)
+    branches = np.flatnonzero(osc.any(axis=0))
+    start = {j: int(np.argmax(osc[:, j])) for j in branches}
+    first = {j: lam[start[j], j] for j in branches}
+    uppers = sorted((j for j in branches if first[j].imag > 0), key=lambda j: first[j].imag)
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours = {j: cycle[k % len(cycle)] for k, j in enumerate(uppers)}
+    labels = {}
+    for k, j in enumerate(uppers):
+        at = f" at {u[start[j]]:.3g} m/s" if start[j] else ""
+        labels[j] = f"mode {k + 1} ({first[j].imag / (2 * np.pi):.3g} Hz{at})"
+    for j in branches:
+        if j not in colours:
+            gap = {k: _conjugate_gap(lam, osc, j, k) for k in uppers}
+            k = min(gap, key=gap.get, default=None)
+            matched = k is not None and np.isfinite(gap[k])
+            colours[j] = colours[k] if matched else cycle[len(colours) % len(cycle)]
+    return colours, labels
+
+
+def _legend_title(u: np.ndarray) -> str:
+    return f"frequency at {u[0]:.3g} m/s"
+
+
+def _upper(lam: np.ndarray) -> np.ndarray:
+    """lam where oscillatory with Im > 0, NaN elsewhere: the conjugates add nothing."""
+    # Both parts NaN: a bare np.nan would become nan + 0j and plot as zero frequency.
+    return np.where(_oscillatory(lam) & (lam.imag > 0), lam, complex(np.nan, np.nan))
+
+
+def _padded(lo: float, hi: float, frac: float = 0.08) -> tuple[float, float]:
+    pad = frac * (hi - lo) if hi > lo else 1.0
+    return lo - pad, hi + pad
+
+
+def _mark_speed(ax: Axes, speed: float | None, name: str, ls: str) -> None:
+    """Vertical line with a label at the top, skipped for None/NaN (no critical speed)."""
+    if speed is None or not np.isfinite(speed):
+        return
+    ax.axvline(speed, color="k", ls=ls, lw=0.9, zorder=3)
+    # Above the frame, like a tick label, so that it never hides a branch.
+    ax.annotate(
+        f"${name}$ = {speed:.2f} m/s",
+        xy=(speed, 1.0),
+        xycoords=("data", "axes fraction"),
+        xytext=(0, 3),
+        textcoords="offset points",
+        ha="center",
+        va="bottom",
+        fontsize=8,
+    )
+
+
+def _finish(
+    fig: Figure, ax: Axes, title: str, xlabel: str, ylabel: str, legend: str | None
+) -> Figure:
+    """Labels, grid, title and (outside the frame, so it covers no data) the mode legend."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, pad=16 if ax.texts else None)  # room for the markers' labels
+    ax.grid(True, lw=0.4, alpha=0.5)
+    if legend is not None and ax.get_legend_handles_labels()[0]:
+        ax.legend(
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            fontsize=8,
+            title=legend,
+            title_fontsize=8,
+            frameon=False,
+        )
+    return fig
+
+
+def real_part_figure(
+    speeds: ArrayLike,
+    eigenvalues: ArrayLike,
+    *,
+    flutter_speed: float | None = None,
+    divergence_speed: float | None = None,
+    title: str = "",
+) -> Figure:
+    """Re(lambda) of every branch against speed (Hu & Zhou Fig. 3(a)).
+
+    Structural modes are coloured, lag poles thin grey; the y range follows the structural
+    modes, because the fast lag poles would otherwise squash the crossing of zero.
+    """
+    u, lam = _as_arrays(speeds, eigenvalues)
+    colours, labels = _modes(u, lam)
+    fig = Figure(figsize=_FIGSIZE)
+    ax = fig.add_subplot()
+    for j, c in colours.items():
+        ax.plot(
+            u, lam[:, j].real, color=c, lw=1.5, zorder=2, label=labels.get(j), gid=f"branch {j}"
+        )
+    lag = [j for j in range(lam.shape[1]) if j not in colours]
+    for k, j in enumerate(lag):  # after the modes only so that the legend lists them last
+        label = "aerodynamic lag" if k == 0 else None
+        ax.plot(u, lam[:, j].real, **_THIN, label=label, gid=f"branch {j}")
+    ax.axhline(0.0, color="k", lw=0.8, zorder=1.5)
+    if colours:
+        re = lam[:, list(colours)].real
+        ax.set_ylim(*_padded(min(re.min(), 0.0), max(re.max(), 0.0)))
+    ax.set_xlim(u[0], u[-1])
+    _mark_speed(ax, flutter_speed, r"U_\mathrm{F}", "--")
+    _mark_speed(ax, divergence_speed, r"U_\mathrm{D}", "-.")
+    return _finish(
+        fig, ax, title, "Flow velocity (m/s)", "Real part of eigenvalue (1/s)", _legend_title(u)
+    )
+
+
+def root_locus_figure(speeds: ArrayLike, eigenvalues: ArrayLike, *, title: str = "") -> Figure:
+    """Upper-half-plane root locus (Hu & Zhou Fig. 3(b)), points coloured by speed.
+
+    Im is shown in Hz, the unit of the mode frequencies; the x range is that of the
+    structural modes, for the same reason as in :func:`real_part_figure`.
+    """
+    u, lam = _as_arrays(speeds, eigenvalues)
+    osc = _oscillatory(lam)
+    shown = ~osc | (lam.imag > 0)
+    uu = np.broadcast_to(u[:, None], lam.shape)
+    freq = np.where(osc, lam.imag, 0.0) / (2 * np.pi)
+    fig = Figure(figsize=_FIGSIZE)
+    ax = fig.add_subplot()
+    for j in np.flatnonzero((osc & shown).any(axis=0)):
+        ax.plot(lam[:, j].real, np.where(shown[:, j], freq[:, j], np.nan), **_THIN)
+    sc = ax.scatter(
+        lam.real[shown], freq[shown], c=uu[shown], s=6, cmap="viridis", zorder=2, linewidths=0
+    )
+    fig.colorbar(sc, ax=ax, label="Flow velocity (m/s)")
+    ax.axvline(0.0, color="k", lw=0.8, zorder=1.5)
+    if osc.any():
+        re = lam.real[:, osc.any(axis=0)]
+        ax.set_xlim(*_padded(min(re.min(), 0.0), max(re.max(), 0.0)))
+    ax.axhline(0.0, color="k", lw=0.8, zorder=1.5)
+    ax.set_ylim(bottom=-0.02 * ax.get_ylim()[1])  # whole markers for the real roots
+    return _finish(fig, ax, title, "Real part of eigenvalue (1/s)", "Imaginary part (Hz)", None)
+
+
+def _upper_branch_figure(
+    u: np.ndarray,
+    lam: np.ndarray,
+    values: np.ndarray,
+    flutter_speed: float | None,
+    title: str,
+    ylabel: str,
+) -> Figure:
+    """One line per mode of ``values`` (NaN off the upper oscillatory members)."""
+    colours, labels = _modes(u, lam)
+    fig = Figure(figsize=_FIGSIZE)
+    ax = fig.add_subplot()
+    for j, c in colours.items():
+        if np.isfinite(values[:, j]).any():
+            ax.plot(u, values[:, j], color=c, lw=1.5, label=labels.get(j), gid=f"branch {j}")
+    ax.set_xlim(u[0], u[-1])
+    _mark_speed(ax, flutter_speed, r"U_\mathrm{F}", "--")
+    return _finish(fig, ax, title, "Flow velocity (m/s)", ylabel, _legend_title(u))
+
+
+def vg_figure(
+    speeds: ArrayLike,
+    eigenvalues: ArrayLike,
+    *,
+    flutter_speed: float | None = None,
+    title: str = "",
+) -> Figure:
+    """V-g diagram, g = 2 zeta = -2 Re/|lambda|: flutter is where a mode's g falls below 0."""
+    u, lam = _as_arrays(speeds, eigenvalues)
+    up = _upper(lam)
+    fig = _upper_branch_figure(
+        u, lam, -2.0 * up.real / np.abs(up), flutter_speed, title, "Damping, g = 2ζ (–)"
+    )
+    fig.axes[0].axhline(0.0, color="k", lw=0.8, zorder=1.5)
+    return fig
+
+
+def vf_figure(
+    speeds: ArrayLike,
+    eigenvalues: ArrayLike,
+    *,
+    flutter_speed: float | None = None,
+    title: str = "",
+) -> Figure:
+    """V-f diagram: the mode frequencies Im/(2 pi), whose coalescence drives flutter."""
+    u, lam = _as_arrays(speeds, eigenvalues)
+    f = _upper(lam).imag / (2 * np.pi)
+    fig = _upper_branch_figure(u, lam, f, flutter_speed, title, "Frequency (Hz)")
+    ax = fig.axes[0]
+    if np.nanmax(f, initial=0.0) > 10.0 * np.nanmin(f, initial=np.inf):
+        ax.set_yscale("log")  # else the coalescing low modes are squashed at the bottom
+    else:
+        ax.set_ylim(bottom=0.0)
+    return fig
+
+
+def _save_atomic(fig: Figure, path: pathlib.Path, dpi: int) -> None:
+    """Write to a temporary file beside ``path`` and rename, so readers never see half a PNG.
+
+    A unique name opened with "x" rather than mkstemp, so the file gets the umask's mode.
+    """
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        with open(tmp, "xb") as f:
+            fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def save_sweep_figures(
+    out_dir: str | os.PathLike,
+    speeds: ArrayLike,
+    eigenvalues: ArrayLike,
+    *,
+    flutter_speed: float | None = None,
+    divergence_speed: float | None = None,
+    title: str = "",
+    prefix: str = "",
+    dpi: int = 130,
+) -> list[pathlib.Path]:
+    """Write the four sweep figures as ``{prefix}{real_part,root_locus,vg,vf}.png``."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {
+        "real_part": real_part_figure(
+            speeds,
+            eigenvalues,
+            flutter_speed=flutter_speed,
+            divergence_speed=divergence_speed,
+            title=title,
+        ),
+        "root_locus": root_locus_figure(speeds, eigenvalues, title=title),
+        "vg": vg_figure(speeds, eigenvalues, flutter_speed=flutter_speed, title=title),
+        "vf": vf_figure(speeds, eigenvalues, flutter_speed=flutter_speed, title=title),
+    }
+    paths = []
+    for name, fig in figures.items():
+        path = out / f"{prefix}{name}.png"
+        _save_atomic(fig, path, dpi)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,285 @@
+"""Flutter analysis: published benchmarks, analytic limits and the exact gradient."""
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from harwing_jax import params
+from harwing_jax.aerodynamics import JONES_POLES, JONES_WEIGHTS
+from harwing_jax.control import make_system
+from harwing_jax.flutter import (
+    FlutterStatus,
+    calibrate_stiffness_factor,
+    critical_point,
+    flutter,
+    flutter_point,
+    flutter_speed_gradient,
+    sweep,
+)
+from harwing_jax.params import as_arrays
+
+C0 = 0.5 + JONES_WEIGHTS[0] / JONES_POLES[0] + JONES_WEIGHTS[1] / JONES_POLES[1]
+
+
+def _with_model(cfg, **kw):
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **kw))
+
+
+def _with_wing(cfg, **kw):
+    return dataclasses.replace(cfg, wing=dataclasses.replace(cfg.wing, **kw))
+
+
+# --- published benchmarks ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def goland():
+    return flutter(params.goland())
+
+
+def test_goland_flutter_speed_and_frequency(goland):
+    assert goland.found
+    assert abs(goland.flutter_speed_m_s - 137.2) / 137.2 < 0.015
+    omega = 2 * np.pi * goland.flutter_frequency_hz
+    assert abs(omega - 70.7) / 70.7 < 0.03
+
+
+def test_goland_converged_in_modes_and_strips(goland):
+    finer = flutter(_with_model(params.goland(), n_bending=6, n_torsion=5, n_strips=50))
+    assert abs(finer.flutter_speed_m_s - goland.flutter_speed_m_s) / goland.flutter_speed_m_s < 5e-3
+    assert (
+        abs(finer.flutter_frequency_hz - goland.flutter_frequency_hz) / goland.flutter_frequency_hz
+        < 5e-3
+    )
+
+
+def test_goland_divergence_matches_strip_torsion_formula():
+    # Unswept, chordwise rigid: divergence is pure torsion with sin(pi y / 2l), so
+    # GJ (pi/2l)^2 = 2 pi rho U^2 b^2 (1/2 + a) C(0), up to the strip (midpoint) rule.
+    cfg = params.goland()
+    w = cfg.wing
+    rep = flutter(cfg, speed_min=10.0, speed_max=400.0)
+    expected = np.sqrt(
+        w.torsion_stiffness
+        * (np.pi / (2 * w.semispan)) ** 2
+        / (2 * np.pi * cfg.air.density * w.semichord**2 * (0.5 + w.elastic_axis) * C0)
+    )
+    assert abs(rep.divergence_speed_m_s - expected) / expected < 2e-3
+
+
+def test_hodges_pierce_typical_section():
+    cfg = params.typical_section()
+    rep = flutter(cfg)
+    w = cfg.wing
+    reduced = rep.flutter_speed_m_s / (w.semichord * np.sqrt(w.torsion_stiffness / w.inertia_pitch))
+    assert abs(reduced - 2.18) / 2.18 < 0.015
+
+
+def test_typical_section_divergence_is_exact():
+    # Steady: k_alpha = 2 pi rho U^2 b^2 (1/2 + a) C(0), no discretisation at all.
+    cfg = params.typical_section()
+    w = cfg.wing
+    rep = flutter(cfg)
+    expected = np.sqrt(
+        w.torsion_stiffness / (2 * np.pi * cfg.air.density * w.semichord**2 * (0.5 + w.elastic_axis) * C0)
+    )
+    assert abs(rep.divergence_speed_m_s - expected) / expected < 1e-9
+
+
+# --- the paper's wing ----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def literal():
+    return flutter(params.hu_zhou_2007_literal())
+
+
+def test_literal_table1_flutters_near_028(literal):
+    assert literal.found
+    assert abs(literal.flutter_speed_m_s - 0.28) / 0.28 < 0.03
+    k = 2 * np.pi * literal.flutter_frequency_hz * 0.5 / literal.flutter_speed_m_s
+    assert 0.15 < k < 0.25  # the paper's reduced frequency: 2 pi 0.753 * 0.5 / 12.5 = 0.19
+
+
+def test_calibrated_preset_flutters_at_125_and_scales_exactly(literal):
+    rep = flutter(params.hu_zhou_2007())
+    assert abs(rep.flutter_speed_m_s - 12.5) < 1e-6
+    F = params.CALIBRATED_STIFFNESS_FACTOR
+    # No other time scale in the model: speed and frequency scale with sqrt(F).
+    assert rep.flutter_frequency_hz == pytest.approx(literal.flutter_frequency_hz * F**0.5, rel=1e-8)
+    # Reported against the paper's 0.753 Hz (a prediction, not a fit): within 5 %.
+    assert abs(rep.flutter_frequency_hz - 0.753) / 0.753 < 0.05
+
+
+def test_stored_calibration_factor_is_recomputed():
+    cal = calibrate_stiffness_factor(params.hu_zhou_2007_literal(), 12.5)
+    assert cal.factor == pytest.approx(params.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
+    assert abs(cal.flutter_speed_m_s - 12.5) < 1e-9
+    assert cal.newton_steps <= 3
+
+
+def test_status_reports():
+    cfg = params.hu_zhou_2007()
+    stable = flutter(cfg, speed_max=5.0)
+    assert not stable.found and stable.flutter_speed_m_s is None
+    assert "no crossing" in stable.reason
+    unstable = flutter(cfg, speed_min=13.0, speed_max=20.0)
+    assert not unstable.found and "already unstable" in unstable.reason
+
+
+def test_bad_speed_range_is_rejected():
+    with pytest.raises(ValueError, match="--speed-max"):
+        flutter(params.hu_zhou_2007(), speed_min=5.0, speed_max=2.0)
+    with pytest.raises(ValueError, match="--speed-min"):
+        flutter(params.hu_zhou_2007(), speed_min=float("nan"))
+
+
+def test_passive_dampers_raise_flutter_speed():
+    cfg = params.hu_zhou_2007()
+    assert flutter(cfg, "passive").flutter_speed_m_s > flutter(cfg).flutter_speed_m_s + 1.0
+
+
+def test_sweep_tracks_the_flutter_branch():
+    cfg = params.hu_zhou_2007()
+    speeds = np.linspace(5.0, 20.0, 151)
+    sw = sweep(cfg, speeds)
+    eigs = np.asarray(sw.eigenvalues)
+    # Exactly one pair of branches is unstable at the end; follow it back across 12.5 m/s.
+    unstable = np.flatnonzero(eigs[-1].real > 0)
+    assert unstable.size == 2
+    j = unstable[np.argmax(eigs[-1, unstable].imag)]
+    branch = eigs[:, j]
+    assert np.all(branch.imag > 0)
+    below = speeds < 12.49
+    assert np.all(branch[below].real < 0) and np.all(branch[speeds > 12.51].real > 0)
+    # Continuity: no step is a jump to another branch.
+    steps = np.abs(np.diff(eigs, axis=0))
+    osc = np.abs(eigs[0].imag) > 1e-6
+    assert steps[:, osc].max() < 10 * np.median(steps[:, osc]) + 1e-3
+
+
+def test_sharded_sweep_matches_single_device():
+    code = (
+        "import jax; jax.config.update('jax_enable_x64', True);"
+        "import numpy as np; from harwing_jax import params; from harwing_jax.flutter import sweep;"
+        "s = np.linspace(5, 20, 33); c = params.hu_zhou_2007();"
+        "a = np.asarray(sweep(c, s).eigenvalues); b = np.asarray(sweep(c, s, devices=2).eigenvalues);"
+        "print(len(jax.devices()), np.max(np.abs(a - b)))"
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    n, err = out.stdout.split()
+    assert n == "2" and float(err) < 1e-9
+
+
+# --- gradients -------------------------------------------------------------------------
+
+
+# Positions matter only with a flexible aileron; a hinge spring puts hinge_stiffness inside
+# its domain (>= 0), so that central differences can straddle the base value.
+FLEX = _with_wing(_with_model(params.hu_zhou_2007(), n_aileron=2), hinge_stiffness=50.0)
+
+
+@pytest.fixture(scope="module")
+def speed_fn():
+    @eqx.filter_jit
+    def speed(cfg, control, lo, hi):
+        return critical_point(make_system(cfg, control), lo, hi, cfg.flutter.n_speeds).flutter_speed
+
+    return speed
+
+
+def _leaves_to_check(cfg):
+    """(name, getter) for every float of wing, air and dampers."""
+    out = []
+    for f in dataclasses.fields(cfg.wing):
+        out.append((f"wing.{f.name}", lambda c, n=f.name: getattr(c.wing, n)))
+    out.append(("air.density", lambda c: c.air.density))
+    for n in ("positions", "viscous_size"):
+        for i in range(cfg.dampers.n_dampers):
+            out.append((f"dampers.{n}[{i}]", lambda c, n=n, i=i: getattr(c.dampers, n)[i]))
+    return out
+
+
+def _set(cfg, name, value):
+    value = jnp.asarray(value, dtype=float)  # a Python float would be static: a recompile
+    if "[" in name:
+        field, i = name.split(".")[1].rstrip("]").split("[")
+        arr = getattr(cfg.dampers, field).at[int(i)].set(value)
+        return eqx.tree_at(lambda c: getattr(c.dampers, field), cfg, arr)
+    section, key = name.split(".")
+    return eqx.tree_at(lambda c: getattr(getattr(c, section), key), cfg, value)
+
+
+def _richardson(f, x, h):
+    d1 = (f(x + h) - f(x - h)) / (2 * h)
+    d2 = (f(x + h / 2) - f(x - h / 2)) / h
+    return (4 * d2 - d1) / 3
+
+
+@pytest.mark.parametrize("control", ["none", "passive"])
+def test_gradient_matches_finite_differences(control, speed_fn):
+    cfg = as_arrays(FLEX)
+    lo, hi = jnp.asarray(cfg.flutter.speed_min), jnp.asarray(cfg.flutter.speed_max)
+    U0, grad = flutter_speed_gradient(FLEX, control)
+    assert float(U0) == pytest.approx(float(speed_fn(cfg, control, lo, hi)), rel=1e-12)
+    checked = 0
+    for name, get in _leaves_to_check(cfg):
+        x = float(get(cfg))
+        h = 1e-3 * max(abs(x), 1e-2)
+        fd = _richardson(lambda v: float(speed_fn(_set(cfg, name, v), control, lo, hi)), x, h)
+        ad = float(get(grad))
+        # The primal is exact to ~1e-12 m/s; the FD noise floor is that over the step.
+        tol = 1e-5 * abs(fd) + 3e-12 / h
+        assert abs(ad - fd) <= tol, (name, ad, fd)
+        checked += 1
+    assert checked == 16 + 1 + 4
+
+
+def test_position_gradient_is_exactly_zero_with_rigid_aileron():
+    _, grad = flutter_speed_gradient(params.hu_zhou_2007(), "passive")
+    assert np.all(np.asarray(grad.dampers.positions) == 0.0)
+    # ...but not with a flexible aileron.
+    _, flex = flutter_speed_gradient(FLEX, "passive")
+    assert abs(float(flex.dampers.positions[0])) > 1e-5
+
+
+def test_forward_and_reverse_and_vmap_agree(speed_fn):
+    cfg = as_arrays(FLEX)
+    lo, hi = jnp.asarray(cfg.flutter.speed_min), jnp.asarray(cfg.flutter.speed_max)
+
+    def of_mass_and_rho(x):
+        c = eqx.tree_at(lambda c: (c.wing.mass, c.air.density), cfg, (x[0], x[1]))
+        return speed_fn(c, "passive", lo, hi)
+
+    x = jnp.array([cfg.wing.mass, cfg.air.density])
+    rev = jax.grad(of_mass_and_rho)(x)
+    fwd = jax.jacfwd(of_mass_and_rho)(x)
+    np.testing.assert_allclose(rev, fwd, rtol=1e-10)
+    batch = jnp.stack([x, x * jnp.array([1.1, 0.9])])
+    vg = jax.vmap(jax.grad(of_mass_and_rho))(batch)
+    np.testing.assert_allclose(vg[0], rev, rtol=1e-10)
+    assert not np.allclose(vg[1], rev)
+
+
+def test_frequency_gradient_matches_finite_differences():
+    cfg = as_arrays(FLEX)
+
+    def freq(rho):
+        c = eqx.tree_at(lambda c: c.air.density, cfg, rho)
+        return flutter_point(c).flutter_frequency
+
+    rho = cfg.air.density
+    ad = float(jax.grad(freq)(rho))
+    fd = _richardson(lambda v: float(freq(jnp.asarray(v))), float(rho), 1e-3)
+    assert abs(ad - fd) < 1e-6 * abs(fd)
