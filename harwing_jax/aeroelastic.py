@@ -86,21 +86,17 @@ class Aeroelastic(eqx.Module):
         """Rows selecting beta(y_Dj) from the state."""
         nl = self.lag_poles.shape[0]
         z = jnp.zeros_like(self.damper_shapes)
-        return jnp.concatenate(
-            [self.damper_shapes, z, jnp.zeros((self.n_dampers, nl))], axis=1
-        )
+        return jnp.concatenate([self.damper_shapes, z, jnp.zeros((self.n_dampers, nl))], axis=1)
 
     def damper_rate(self) -> Float[Array, "n_dampers n_states"]:
         """Rows selecting beta_dot(y_Dj) from the state (Eq. 25, read modally)."""
         nl = self.lag_poles.shape[0]
         z = jnp.zeros_like(self.damper_shapes)
-        return jnp.concatenate(
-            [z, self.damper_shapes, jnp.zeros((self.n_dampers, nl))], axis=1
-        )
+        return jnp.concatenate([z, self.damper_shapes, jnp.zeros((self.n_dampers, nl))], axis=1)
 
     def structural_energy_weight(self) -> Float[Array, "n_states n_states"]:
         """blkdiag(K_s, M_s, 0): X^T W X / 2 is the structural energy (SPEC 7)."""
-        n, nl = self.n_dof, self.lag_poles.shape[0]
+        n = self.n_dof
         W = jnp.zeros((self.n_states, self.n_states))
         W = W.at[:n, :n].set(self.structure.stiffness)
         return W.at[n : 2 * n, n : 2 * n].set(self.structure.mass)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 import time
 
@@ -19,13 +18,16 @@ from .io import write_run
 EXIT_INVALID = 2
 EXIT_NUMERICAL = 3
 
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own exit code 2 is ours too; keep one line
         self.exit(EXIT_INVALID, f"{self.prog}: {message}\n")
 
 
 def _common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007") -> None:
-    p.add_argument("--preset", default=default_preset, help=f"base preset (default {default_preset})")
+    p.add_argument(
+        "--preset", default=default_preset, help=f"base preset (default {default_preset})"
+    )
     p.add_argument("--config", metavar="FILE.toml", help="TOML file; may name its base preset")
     p.add_argument(
         "--set",

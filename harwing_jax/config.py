@@ -31,13 +31,13 @@ import functools
 import math
 import os
 import re
-import tomllib
 import typing
 from collections.abc import Sequence
 from typing import Any
 
 import jax
 import numpy as np
+import tomllib
 
 from . import params
 from .params import Config
@@ -122,7 +122,7 @@ _INT_RANGES = {
     "model.n_bending": (1, 16),
     "model.n_torsion": (1, 16),
     "model.n_aileron": (0, 16),
-    "model.n_strips": (1, 64),
+    "model.n_strips": (1, 400),
     "model.n_gauss": (8, 512),
     "flutter.n_speeds": (3, 10000),
 }

@@ -70,9 +70,7 @@ def divergence_margin(eigs: Complex[Array, " n"]) -> Float[Array, ""]:
 
 
 def _no_grad(tree: PyTree) -> PyTree:
-    return jtu.tree_map(
-        lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree
-    )
+    return jtu.tree_map(lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree)
 
 
 def _eigvals(system, speed):
@@ -412,7 +410,10 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
         F = jnp.exp(log_f)
         s = jnp.sqrt(F)
         cp = critical_point(
-            make_system(scale_stiffness(arrays, F), control), lo0 * s, hi0 * s, cfg.flutter.n_speeds
+            make_system(scale_stiffness(arrays, F), control),
+            lo0 * s,
+            hi0 * s,
+            cfg.flutter.n_speeds,
         )
         return jnp.log(cp.flutter_speed) - jnp.log(target_speed)
 
@@ -426,7 +427,9 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
     if sol.result != optx.RESULTS.successful:
         raise FloatingPointError(f"calibrate: Newton did not converge ({sol.result})")
     F = float(jnp.exp(sol.value))
-    check = flutter(scale_stiffness(cfg, F), control, speed_min=lo0 * F**0.5, speed_max=hi0 * F**0.5)
+    check = flutter(
+        scale_stiffness(cfg, F), control, speed_min=lo0 * F**0.5, speed_max=hi0 * F**0.5
+    )
     return Calibration(
         factor=F,
         flutter_speed_m_s=check.flutter_speed_m_s,

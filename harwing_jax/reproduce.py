@@ -14,7 +14,6 @@ from .flutter import calibrate_stiffness_factor, flutter, sweep
 from .io import write_run, write_text
 from .plots import save_sweep_figures
 
-
 PAPER = {
     "flutter_speed_m_s": 12.5,
     "flutter_frequency_hz": 0.753,
@@ -169,7 +168,13 @@ def reproduce(args, cfg, progress=lambda msg: None) -> dict:
         "goland": gol.to_dict(),
         "typical_section": {**sec.to_dict(), "reduced_flutter_speed": sec_reduced},
         "table": [
-            {"quantity": n, "reference": r, "value": v, "difference_percent": _pct(v, r), "reason": w}
+            {
+                "quantity": n,
+                "reference": r,
+                "value": v,
+                "difference_percent": _pct(v, r),
+                "reason": w,
+            }
             for n, r, v, w in rows
         ],
         "report": "report.md",

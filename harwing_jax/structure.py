@@ -33,7 +33,7 @@ __all__ = [
 FAMILY_NAMES = ("bending", "torsion", "aileron")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def clamped_free_roots(n: int) -> tuple[float, ...]:
     """The first ``n`` roots of 1 + cos x cosh x = 0 (1.8751, 4.6941, 7.8548, ...).
 
@@ -149,7 +149,11 @@ def _integrals(wing: Wing, model: Model) -> tuple[Array, Array]:
         A, _ = mode_shapes(wing, model, jnp.zeros((1,)))
         A = A[0]
         k = jnp.array(
-            [wing.bending_stiffness, wing.torsion_stiffness, wing.aileron_stiffness + wing.hinge_stiffness]
+            [
+                wing.bending_stiffness,
+                wing.torsion_stiffness,
+                wing.aileron_stiffness + wing.hinge_stiffness,
+            ]
         )
         l = wing.semispan
         return l * A.T @ Ms @ A, l * A.T @ jnp.diag(k) @ A
@@ -158,7 +162,9 @@ def _integrals(wing: Wing, model: Model) -> tuple[Array, Array]:
     y = 0.5 * l * (xi + 1.0)
     wy = 0.5 * l * wq
     A, B = mode_shapes(wing, model, y)
-    Ks = jnp.diag(jnp.array([wing.bending_stiffness, wing.torsion_stiffness, wing.aileron_stiffness]))
+    Ks = jnp.diag(
+        jnp.array([wing.bending_stiffness, wing.torsion_stiffness, wing.aileron_stiffness])
+    )
     M = jnp.einsum("p,pik,ij,pjl->kl", wy, A, Ms, A)
     K = jnp.einsum("p,pik,ij,pjl->kl", wy, B, Ks, B)
     K = K + wing.hinge_stiffness * jnp.einsum("p,pk,pl->kl", wy, A[:, 2, :], A[:, 2, :])

@@ -15,7 +15,6 @@ from harwing_jax import params
 from harwing_jax.aerodynamics import JONES_POLES, JONES_WEIGHTS
 from harwing_jax.control import make_system
 from harwing_jax.flutter import (
-    FlutterStatus,
     calibrate_stiffness_factor,
     critical_point,
     flutter,
@@ -53,7 +52,9 @@ def test_goland_flutter_speed_and_frequency(goland):
 
 def test_goland_converged_in_modes_and_strips(goland):
     finer = flutter(_with_model(params.goland(), n_bending=6, n_torsion=5, n_strips=50))
-    assert abs(finer.flutter_speed_m_s - goland.flutter_speed_m_s) / goland.flutter_speed_m_s < 5e-3
+    assert (
+        abs(finer.flutter_speed_m_s - goland.flutter_speed_m_s) / goland.flutter_speed_m_s < 5e-3
+    )
     assert (
         abs(finer.flutter_frequency_hz - goland.flutter_frequency_hz) / goland.flutter_frequency_hz
         < 5e-3
@@ -78,7 +79,9 @@ def test_hodges_pierce_typical_section():
     cfg = params.typical_section()
     rep = flutter(cfg)
     w = cfg.wing
-    reduced = rep.flutter_speed_m_s / (w.semichord * np.sqrt(w.torsion_stiffness / w.inertia_pitch))
+    reduced = rep.flutter_speed_m_s / (
+        w.semichord * np.sqrt(w.torsion_stiffness / w.inertia_pitch)
+    )
     assert abs(reduced - 2.18) / 2.18 < 0.015
 
 
@@ -88,7 +91,8 @@ def test_typical_section_divergence_is_exact():
     w = cfg.wing
     rep = flutter(cfg)
     expected = np.sqrt(
-        w.torsion_stiffness / (2 * np.pi * cfg.air.density * w.semichord**2 * (0.5 + w.elastic_axis) * C0)
+        w.torsion_stiffness
+        / (2 * np.pi * cfg.air.density * w.semichord**2 * (0.5 + w.elastic_axis) * C0)
     )
     assert abs(rep.divergence_speed_m_s - expected) / expected < 1e-9
 
@@ -113,7 +117,9 @@ def test_calibrated_preset_flutters_at_125_and_scales_exactly(literal):
     assert abs(rep.flutter_speed_m_s - 12.5) < 1e-6
     F = params.CALIBRATED_STIFFNESS_FACTOR
     # No other time scale in the model: speed and frequency scale with sqrt(F).
-    assert rep.flutter_frequency_hz == pytest.approx(literal.flutter_frequency_hz * F**0.5, rel=1e-8)
+    assert rep.flutter_frequency_hz == pytest.approx(
+        literal.flutter_frequency_hz * F**0.5, rel=1e-8
+    )
     # Reported against the paper's 0.753 Hz (a prediction, not a fit): within 5 %.
     assert abs(rep.flutter_frequency_hz - 0.753) / 0.753 < 0.05
 
@@ -168,9 +174,11 @@ def test_sweep_tracks_the_flutter_branch():
 def test_sharded_sweep_matches_single_device():
     code = (
         "import jax; jax.config.update('jax_enable_x64', True);"
-        "import numpy as np; from harwing_jax import params; from harwing_jax.flutter import sweep;"
+        "import numpy as np; from harwing_jax import params;"
+        "from harwing_jax.flutter import sweep;"
         "s = np.linspace(5, 20, 33); c = params.hu_zhou_2007();"
-        "a = np.asarray(sweep(c, s).eigenvalues); b = np.asarray(sweep(c, s, devices=2).eigenvalues);"
+        "a = np.asarray(sweep(c, s).eigenvalues);"
+        "b = np.asarray(sweep(c, s, devices=2).eigenvalues);"
         "print(len(jax.devices()), np.max(np.abs(a - b)))"
     )
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
@@ -194,7 +202,9 @@ FLEX = _with_wing(_with_model(params.hu_zhou_2007(), n_aileron=2), hinge_stiffne
 def speed_fn():
     @eqx.filter_jit
     def speed(cfg, control, lo, hi):
-        return critical_point(make_system(cfg, control), lo, hi, cfg.flutter.n_speeds).flutter_speed
+        return critical_point(
+            make_system(cfg, control), lo, hi, cfg.flutter.n_speeds
+        ).flutter_speed
 
     return speed
 
