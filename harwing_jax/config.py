@@ -31,13 +31,13 @@ import functools
 import math
 import os
 import re
+import tomllib
 import typing
 from collections.abc import Sequence
 from typing import Any
 
 import jax
 import numpy as np
-import tomllib
 
 from . import params
 from .params import Config

@@ -22,7 +22,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
+import optimistix as optx
 from jaxtyping import Array, Bool, Complex, Float, Int, PyTree
+
+from .config import validate
+from .control import check_control, make_system
+from .params import as_arrays, scale_stiffness
 
 __all__ = [
     "FlutterStatus",
@@ -298,9 +303,6 @@ def _search_range(cfg, speed_min, speed_max):
 
 
 def _prepare(cfg, control):
-    from .config import validate
-    from .control import check_control
-
     if _is_concrete(cfg):
         validate(cfg)
     check_control(cfg, control)
@@ -308,8 +310,6 @@ def _prepare(cfg, control):
 
 @eqx.filter_jit
 def _critical_point_of(cfg, control: str, lo, hi):
-    from .control import make_system
-
     return critical_point(make_system(cfg, control), lo, hi, cfg.flutter.n_speeds)
 
 
@@ -325,8 +325,6 @@ def flutter_point(cfg, control: str = "none", *, speed_min=None, speed_max=None)
 
 def flutter(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> FlutterReport:
     """Flutter and divergence speeds of a configuration, as plain numbers."""
-    from .params import as_arrays
-
     lo, hi = _search_range(cfg, speed_min, speed_max)
     cp = flutter_point(as_arrays(cfg), control, speed_min=lo, speed_max=hi)
     f_status = FlutterStatus(int(cp.flutter_status))
@@ -349,18 +347,13 @@ def flutter(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> Fl
 
 @eqx.filter_jit
 def _speed_gradient(cfg, control: str, lo, hi):
-    def speed(c):
-        from .control import make_system
-
-        return critical_point(make_system(c, control), lo, hi, c.flutter.n_speeds).flutter_speed
-
-    return eqx.filter_value_and_grad(speed)(cfg)
+    return eqx.filter_value_and_grad(
+        lambda c: _critical_point_of(c, control, lo, hi).flutter_speed
+    )(cfg)
 
 
 def flutter_speed_gradient(cfg, control: str = "none", *, speed_min=None, speed_max=None):
     """Flutter speed (m/s) and its gradient as a Config-shaped pytree (exact, implicit)."""
-    from .params import as_arrays
-
     _prepare(cfg, control)
     lo, hi = _search_range(cfg, speed_min, speed_max)
     return _speed_gradient(as_arrays(cfg), control, jnp.asarray(lo, float), jnp.asarray(hi, float))
@@ -387,11 +380,6 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
     (target/U_f(1))^2 is already the answer and Newton confirms it in one or two steps; the
     search range is scaled by sqrt(F/F0) to follow the flutter point.
     """
-    import optimistix as optx
-
-    from .control import make_system
-    from .params import as_arrays, scale_stiffness
-
     if not (jnp.isfinite(target_speed) and target_speed > 0):
         raise ValueError(
             f"--target-flutter-speed = {target_speed} is invalid: must be a finite speed > 0 m/s"
@@ -441,8 +429,6 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
 
 @eqx.filter_jit
 def _system_of(cfg, control: str):
-    from .control import make_system
-
     return make_system(cfg, control)
 
 
@@ -460,8 +446,6 @@ def sweep(cfg, speeds, control: str = "none", *, devices: int = 1) -> Sweep:
     With ``devices`` > 1 the speed grid is sharded across that many JAX devices (padded to
     a multiple of them); the eigen-solves are independent, so XLA partitions the vmap.
     """
-    from .params import as_arrays
-
     _prepare(cfg, control)
     speeds = jnp.asarray(speeds, float)
     if speeds.ndim != 1 or speeds.shape[0] < 2:

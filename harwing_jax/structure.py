@@ -54,15 +54,16 @@ def clamped_free_roots(n: int) -> tuple[float, ...]:
     return tuple(roots)
 
 
-def _bending(lam_l: float, y_over_l: Float[Array, " n"]) -> tuple[Array, Array]:
-    """w = U(x) - sigma V(x) and w''/lambda^2 = S(x) - sigma T(x), x = lambda y.
+def _bending(lam_l: np.ndarray, y_over_l: Float[Array, " n"]) -> tuple[Array, Array]:
+    """w = U(x) - sigma V(x) and w''/lambda^2 = S(x) - sigma T(x), x = lambda y, for all
+    modes at once: shape (n, n_bending).
 
     With E = cosh x - sigma sinh x and G = cos x - sigma sin x, w = (E - G)/2 and
     w''/lambda^2 = (E + G)/2. E is a difference of two huge numbers for higher modes, so it is
     evaluated as (e^x (1 - sigma) + e^-x (1 + sigma))/2 with 1 - sigma in closed form.
     """
-    X = lam_l
-    x = X * y_over_l
+    X = np.asarray(lam_l)[None, :]  # shape constants lambda_r l
+    x = X * y_over_l[:, None]
     eX = np.exp(-X)
     den = 1.0 - eX**2 + 2.0 * eX * np.sin(X)  # 2 e^-X (sinh X + sin X)
     sigma = (1.0 + eX**2 + 2.0 * eX * np.cos(X)) / den
@@ -88,9 +89,8 @@ def mode_shapes(
     l = wing.semispan
     eta = y / l
     lam_l = clamped_free_roots(nh)
-    w_cols, w2_cols = zip(*(_bending(X, eta) for X in lam_l))
-    w = jnp.stack(w_cols, axis=-1)
-    w2 = jnp.stack(w2_cols, axis=-1) * ((jnp.asarray(lam_l) / l) ** 2)[None, :]
+    w, w2 = _bending(np.asarray(lam_l), eta)
+    w2 = w2 * ((jnp.asarray(lam_l) / l) ** 2)[None, :]
     kappa = ((2 * jnp.arange(1, na + 1) - 1) * jnp.pi / (2 * l))[None, :]
     phi = jnp.sin(kappa * y[:, None])
     dphi = kappa * jnp.cos(kappa * y[:, None])
