@@ -22,6 +22,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Complex, Float, Int, PyTree
 
@@ -51,12 +52,14 @@ class FlutterStatus(enum.IntEnum):
     FOUND = 0
     STABLE_IN_RANGE = 1
     UNSTABLE_AT_MIN = 2
+    NON_FINITE = 3
 
 
 STATUS_MESSAGES = {
     FlutterStatus.FOUND: "found",
     FlutterStatus.STABLE_IN_RANGE: "no crossing into Re > 0 in the searched speed range",
     FlutterStatus.UNSTABLE_AT_MIN: "already unstable at the lowest searched speed",
+    FlutterStatus.NON_FINITE: "non-finite eigenvalues in the searched speed range",
 }
 
 
@@ -85,14 +88,23 @@ def _eigvals(system, speed):
 def _bracket(system, lo, hi, n_grid: int, margin):
     """First grid interval [a, b] with margin(a) < 0 <= margin(b), and a status."""
     speeds = jnp.linspace(lo, hi, n_grid)
-    g = jax.vmap(lambda U: margin(_eigvals(system, U)))(speeds)
+
+    def at(U):
+        eigs = _eigvals(system, U)
+        return margin(eigs), jnp.all(jnp.isfinite(eigs))
+
+    g, finite = jax.vmap(at)(speeds)
     unstable = g >= 0.0
     crossing = unstable[1:] & ~unstable[:-1]
     k = jnp.argmax(crossing)
     status = jnp.where(
-        unstable[0],
-        FlutterStatus.UNSTABLE_AT_MIN,
-        jnp.where(jnp.any(crossing), FlutterStatus.FOUND, FlutterStatus.STABLE_IN_RANGE),
+        ~jnp.all(finite),
+        FlutterStatus.NON_FINITE,
+        jnp.where(
+            unstable[0],
+            FlutterStatus.UNSTABLE_AT_MIN,
+            jnp.where(jnp.any(crossing), FlutterStatus.FOUND, FlutterStatus.STABLE_IN_RANGE),
+        ),
     )
     return speeds[k], speeds[k + 1], status
 
@@ -329,6 +341,11 @@ def flutter(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> Fl
     cp = flutter_point(as_arrays(cfg), control, speed_min=lo, speed_max=hi)
     f_status = FlutterStatus(int(cp.flutter_status))
     d_status = FlutterStatus(int(cp.divergence_status))
+    if FlutterStatus.NON_FINITE in (f_status, d_status):
+        raise FloatingPointError(
+            f"{STATUS_MESSAGES[FlutterStatus.NON_FINITE]} [{lo}, {hi}] m/s "
+            "(the state matrix is singular or overflows there)"
+        )
     found = f_status == FlutterStatus.FOUND
     return FlutterReport(
         control=control,
@@ -470,4 +487,8 @@ def sweep(cfg, speeds, control: str = "none", *, devices: int = 1) -> Sweep:
     # replicated assembly inside a sharded program deadlocked on multi-device CPU).
     system = _system_of(as_arrays(cfg), control)
     eigs = jax.device_get(_eigs_of(system, grid))[:n]
+    if not np.all(np.isfinite(eigs)):
+        raise FloatingPointError(
+            "sweep: non-finite eigenvalues (singular or overflowing state matrix)"
+        )
     return Sweep(speeds=speeds, eigenvalues=_track_jit(jnp.asarray(eigs)))

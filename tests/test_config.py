@@ -257,7 +257,7 @@ BAD_SETS = [
     ("model.n_aileron=true", "model.n_aileron: expected an integer, got the boolean true"),
     ("model.n_aileron=-1", "model.n_aileron = -1 is invalid: must be an integer in [0, 16]"),
     ("model.n_strips=0", "model.n_strips = 0 is invalid: must be an integer in [1, 400]"),
-    ("model.n_strips=65", "model.n_strips = 65 is invalid"),
+    ("model.n_strips=401", "model.n_strips = 401 is invalid"),
     ("model.n_gauss=4", "model.n_gauss = 4 is invalid: must be an integer in [8, 512]"),
     ("model.typical_section=1", "model.typical_section: expected true or false, got 1"),
     ("model.typical_section=true", "model.n_bending = 2 is invalid: must be 1 for a typical"),

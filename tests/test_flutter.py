@@ -15,6 +15,7 @@ from harwing_jax import params
 from harwing_jax.aerodynamics import JONES_POLES, JONES_WEIGHTS
 from harwing_jax.control import make_system
 from harwing_jax.flutter import (
+    FlutterStatus,
     calibrate_stiffness_factor,
     critical_point,
     flutter,
@@ -293,3 +294,47 @@ def test_frequency_gradient_matches_finite_differences():
     ad = float(jax.grad(freq)(rho))
     fd = _richardson(lambda v: float(freq(jnp.asarray(v))), float(rho), 1e-3)
     assert abs(ad - fd) < 1e-6 * abs(fd)
+
+
+# --- the machinery on systems with known answers -------------------------------------------
+
+
+class _Rotating(eqx.Module):
+    """Eigenvalues (U^2 - p) / q +- i w (U + 1): flutter at U* = sqrt(p), frequency w (U* + 1);
+    a real root -1 never crosses."""
+
+    p: jax.Array
+    q: jax.Array
+    w: jax.Array
+
+    def state_matrix(self, U):
+        s = (U**2 - self.p) / self.q
+        f = self.w * (U + 1.0)
+        return jnp.array([[s, -f, 0.0], [f, s, 0.0], [0.0, 0.0, -1.0]])
+
+
+class _Broken(eqx.Module):
+    def state_matrix(self, U):
+        return jnp.full((2, 2), jnp.nan) * U
+
+
+def test_critical_point_and_gradient_on_an_analytic_system():
+    sys_ = _Rotating(p=jnp.asarray(2.0), q=jnp.asarray(3.0), w=jnp.asarray(0.7))
+    cp = critical_point(sys_, 0.1, 5.0, 50)
+    assert int(cp.flutter_status) == FlutterStatus.FOUND
+    assert float(cp.flutter_speed) == pytest.approx(np.sqrt(2.0), rel=1e-14)
+    assert float(cp.flutter_frequency) == pytest.approx(0.7 * (np.sqrt(2.0) + 1.0), rel=1e-13)
+    assert int(cp.divergence_status) == FlutterStatus.STABLE_IN_RANGE
+    g = eqx.filter_grad(lambda s: critical_point(s, 0.1, 5.0, 50).flutter_speed)(sys_)
+    # U* = sqrt(p): dU*/dp = 1/(2 sqrt p); q and w do not move the crossing.
+    assert float(g.p) == pytest.approx(0.5 / np.sqrt(2.0), rel=1e-12)
+    assert abs(float(g.q)) < 1e-14 and abs(float(g.w)) < 1e-14
+    gw = eqx.filter_grad(lambda s: critical_point(s, 0.1, 5.0, 50).flutter_frequency)(sys_)
+    assert float(gw.w) == pytest.approx(np.sqrt(2.0) + 1.0, rel=1e-12)
+    assert float(gw.p) == pytest.approx(0.7 * 0.5 / np.sqrt(2.0), rel=1e-12)
+
+
+def test_non_finite_system_is_reported_not_hidden():
+    cp = critical_point(_Broken(), 0.1, 5.0, 10)
+    assert int(cp.flutter_status) == FlutterStatus.NON_FINITE
+    assert np.isnan(float(cp.flutter_speed))

@@ -1,0 +1,507 @@
+"""End-to-end tests of the ``harwing`` command (SPEC 10).
+
+Most tests call :func:`harwing_jax.cli.main` in-process, so the JAX compile cache is shared
+between them; runs that several tests read are module-scoped fixtures. A few real subprocess
+runs check what only a fresh process can show: stdout of ``--json`` is one JSON object and
+nothing else, and an invalid input gives exit code 2 with one stderr line and no traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from harwing_jax import cli, params
+from harwing_jax.config import flat_float_keys, get_value, load_config, to_toml
+
+FLUTTER_KEYS = {
+    "flutter_speed_m_s",
+    "flutter_frequency_hz",
+    "divergence_speed_m_s",
+    "control",
+    "found",
+    "reason",
+    "damper_positions_m",
+    "viscous_size",
+}
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+FIGURES = ("real_part.png", "root_locus.png", "vg.png", "vf.png")
+
+
+class Run:
+    """Exit code and captured streams of one in-process ``harwing`` call."""
+
+    def __init__(self, code: int, out: str, err: str):
+        self.code, self.out, self.err = code, out, err
+
+    @property
+    def json(self) -> dict:
+        return json.loads(self.out)
+
+    @property
+    def err_lines(self) -> list[str]:
+        return self.err.strip().splitlines()
+
+    def __repr__(self) -> str:  # shown by pytest when an assertion fails
+        return f"Run(code={self.code!r}, out={self.out[-2000:]!r}, err={self.err[-2000:]!r})"
+
+
+def harwing(*argv: str) -> Run:
+    """``harwing ARGV`` in this process; argparse's SystemExit (--help, usage errors) included."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = cli.main(list(argv))
+        except SystemExit as e:
+            code = 0 if e.code is None else e.code
+    return Run(code, out.getvalue(), err.getvalue())
+
+
+def harwing_ok(*argv: str) -> dict:
+    run = harwing(*argv)
+    assert run.code == 0, run
+    return run.json
+
+
+def assert_invalid(run: Run, *needles: str) -> None:
+    """Exit code 2, nothing on stdout, one stderr line containing every needle."""
+    assert run.code == 2, run
+    assert run.out == "", run
+    assert len(run.err_lines) == 1, run
+    assert "Traceback" not in run.err, run
+    for needle in needles:
+        assert needle in run.err_lines[0], run
+
+
+def assert_png(path) -> None:
+    assert path.is_file(), path
+    data = path.read_bytes()
+    assert len(data) > 1000, (path, len(data))
+    assert data[:8] == PNG_SIGNATURE, path
+
+
+# --------------------------------------------------------------------------- shared runs
+
+
+@pytest.fixture(scope="module")
+def default_flutter() -> dict:
+    return harwing_ok("flutter", "--json")
+
+
+@pytest.fixture(scope="module")
+def goland_flutter() -> dict:
+    return harwing_ok("flutter", "--preset", "goland", "--json")
+
+
+@pytest.fixture(scope="module")
+def passive_gradient() -> dict:
+    return harwing_ok("flutter", "--control", "passive", "--gradient", "--json")
+
+
+@pytest.fixture(scope="module")
+def passive_gradient_two_ailerons() -> dict:
+    return harwing_ok(
+        "flutter", "--control", "passive", "--set", "model.n_aileron=2", "--gradient", "--json"
+    )
+
+
+@pytest.fixture(scope="module")
+def sweep_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    return out, harwing_ok("sweep", "--speeds", "5", "20", "61", "--out", str(out), "--json")
+
+
+@pytest.fixture(scope="module")
+def reproduce_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    return out, harwing_ok("reproduce", "--out", str(out), "--json")
+
+
+# --------------------------------------------------------------------------- flutter
+
+
+def test_flutter_default_preset(default_flutter):
+    r = default_flutter
+    assert FLUTTER_KEYS <= set(r), sorted(r)
+    assert r["control"] == "none"
+    assert r["found"] is True
+    assert isinstance(r["reason"], str) and r["reason"]
+    assert abs(r["flutter_speed_m_s"] - 12.5) < 1e-6
+    assert r["flutter_frequency_hz"] > 0
+    cfg = load_config()
+    assert r["damper_positions_m"] == pytest.approx(np.asarray(cfg.dampers.positions).tolist())
+    assert r["viscous_size"] == pytest.approx(np.asarray(cfg.dampers.viscous_size).tolist())
+    assert len(r["damper_positions_m"]) == len(r["viscous_size"]) > 0
+
+
+def test_flutter_goland(goland_flutter):
+    assert goland_flutter["found"] is True
+    assert goland_flutter["flutter_speed_m_s"] == pytest.approx(137.2, rel=0.015)
+    assert goland_flutter["flutter_frequency_hz"] > 0
+
+
+def test_flutter_passive_raises_flutter_speed(default_flutter, passive_gradient):
+    assert passive_gradient["control"] == "passive"
+    assert passive_gradient["found"] is True
+    assert passive_gradient["flutter_speed_m_s"] > default_flutter["flutter_speed_m_s"] + 0.5
+
+
+def _check_gradient(result: dict, cfg) -> dict:
+    grad = result["gradient"]
+    assert isinstance(grad, dict)
+    assert list(grad) == flat_float_keys(cfg)
+    for key, value in grad.items():
+        assert isinstance(value, float) and math.isfinite(value), (key, value)
+    return grad
+
+
+def test_flutter_gradient_one_aileron_mode(passive_gradient):
+    cfg = load_config()
+    assert cfg.model.n_aileron == 1
+    grad = _check_gradient(passive_gradient, cfg)
+    n = np.shape(cfg.dampers.positions)[0]
+    assert n >= 1
+    # A spanwise-uniform aileron rotation: where a hinge damper sits cannot matter.
+    for i in range(n):
+        assert grad[f"dampers.positions[{i}]"] == 0.0
+        assert grad[f"dampers.viscous_size[{i}]"] > 0  # more damping, higher flutter speed
+
+
+def test_flutter_gradient_two_aileron_modes(passive_gradient_two_ailerons):
+    r = passive_gradient_two_ailerons
+    cfg = load_config(sets=["model.n_aileron=2"])
+    grad = _check_gradient(r, cfg)
+    assert grad["dampers.positions[0]"] != 0.0
+    assert grad["dampers.viscous_size[0]"] > 0
+    assert r["flutter_speed_m_s"] > 12.5
+
+
+def test_flutter_gradient_matches_finite_difference():
+    """d(flutter speed)/d(air.density), uncontrolled, against a central difference."""
+    grad = harwing_ok("flutter", "--gradient", "--json")
+    _check_gradient(grad, load_config())
+    rho, h = float(load_config().air.density), 1e-4
+    plus = harwing_ok("flutter", "--set", f"air.density={rho + h!r}", "--json")
+    minus = harwing_ok("flutter", "--set", f"air.density={rho - h!r}", "--json")
+    fd = (plus["flutter_speed_m_s"] - minus["flutter_speed_m_s"]) / (2 * h)
+    assert fd < 0  # denser air flutters sooner
+    assert grad["gradient"]["air.density"] == pytest.approx(fd, rel=1e-3)
+
+
+@pytest.mark.parametrize("mode", ["active", "clipped"])
+def test_flutter_control_not_available_yet(mode):
+    run = harwing("flutter", "--control", mode, "--json")
+    assert_invalid(run, "control", repr(mode), "yet")
+
+
+def test_flutter_none_found_below_flutter():
+    r = harwing_ok("flutter", "--speed-max", "5", "--json")
+    assert r["found"] is False
+    assert r["flutter_speed_m_s"] is None
+    assert r["flutter_frequency_hz"] is None
+    assert isinstance(r["reason"], str) and r["reason"] and r["reason"] != "found"
+    assert r["speed_range_m_s"] == [0.5, 5.0]
+
+
+def test_flutter_gradient_null_when_not_found():
+    r = harwing_ok("flutter", "--speed-max", "5", "--gradient", "--json")
+    assert r["found"] is False
+    assert r["gradient"] is None
+
+
+def test_flutter_already_unstable():
+    r = harwing_ok("flutter", "--speed-min", "13", "--speed-max", "20", "--json")
+    assert r["found"] is False
+    assert r["flutter_speed_m_s"] is None
+    assert "already unstable" in r["reason"]
+
+
+def test_flutter_config_file_then_set(tmp_path, goland_flutter):
+    file = tmp_path / "goland-thin-air.toml"
+    file.write_text('preset = "goland"\n\n[air]\ndensity = 1.0\n')
+    thin = harwing_ok("flutter", "--config", str(file), "--json")
+    assert thin["found"] is True
+    # Lower density than Goland's 1.225 kg/m^3: a higher flutter speed.
+    assert thin["flutter_speed_m_s"] > goland_flutter["flutter_speed_m_s"] * 1.03
+
+    out = tmp_path / "run"
+    run = harwing(
+        "flutter", "--config", str(file), "--set", "air.density=1.5", "--out", str(out), "--json"
+    )
+    assert run.code == 0, run
+    dense = run.json
+    assert dense["preset"] == "goland"
+    # --set wins over the file: denser than Goland's default, so below it.
+    assert dense["flutter_speed_m_s"] < goland_flutter["flutter_speed_m_s"] * 0.97
+
+    # --out: result.json is what was printed; config.toml reloads to the same config.
+    assert json.loads((out / "result.json").read_text()) == dense
+    reloaded = load_config(file=out / "config.toml")
+    expected = load_config(file=file, sets=["air.density=1.5"])
+    goland = load_config("goland")
+    assert reloaded.name == "goland"
+    assert float(reloaded.air.density) == 1.5
+    assert to_toml(reloaded) == to_toml(expected)
+    for key in flat_float_keys(expected):
+        assert float(get_value(reloaded, key)) == float(get_value(expected, key)), key
+        if key != "air.density":  # keys the file omits keep the base preset's value
+            assert float(get_value(reloaded, key)) == float(get_value(goland, key)), key
+    assert reloaded.model == expected.model
+
+
+# --------------------------------------------------------------------------- sweep
+
+
+def test_sweep_json(sweep_run, default_flutter):
+    _, r = sweep_run
+    assert {"flutter_speed_m_s", "divergence_speed_m_s", "n_speeds", "devices"} <= set(r)
+    assert r["n_speeds"] == 61
+    assert r["devices"] == 1
+    assert r["flutter_speed_m_s"] == pytest.approx(default_flutter["flutter_speed_m_s"], abs=1e-6)
+    assert r["divergence_speed_m_s"] is None
+
+
+def test_sweep_out_arrays_and_figures(sweep_run):
+    out, r = sweep_run
+    with np.load(out / "arrays.npz") as npz:
+        speeds, eigs = npz["speeds"], npz["eigenvalues"]
+    assert speeds.shape == (61,)
+    np.testing.assert_allclose(speeds, np.linspace(5.0, 20.0, 61))
+    assert eigs.shape == (61, 48)
+    assert np.iscomplexobj(eigs)
+    assert np.all(np.isfinite(eigs))
+    # The arrays agree with the reported flutter speed: stable below it, unstable above.
+    growth = eigs.real.max(axis=1)
+    v_f = r["flutter_speed_m_s"]
+    assert np.all(growth[speeds < v_f - 0.3] < 0)
+    assert np.all(growth[speeds > v_f + 0.3] > 0)
+    for name in FIGURES:
+        assert_png(out / name)
+    assert (out / "result.json").is_file()
+    assert load_config(file=out / "config.toml").name == "hu-zhou-2007"
+
+
+def test_sweep_too_many_devices():
+    run = harwing("sweep", "--devices", "99", "--speeds", "5", "20", "11", "--json")
+    assert run.code == 2, run
+    assert run.out == "", run
+    assert "--devices" in run.err_lines[-1], run
+    assert "99" in run.err_lines[-1], run
+
+
+def test_sweep_bad_speeds():
+    assert_invalid(harwing("sweep", "--speeds", "5", "x", "10", "--json"), "--speeds")
+
+
+# --------------------------------------------------------------------------- calibrate
+
+
+def test_calibrate_default():
+    r = harwing_ok("calibrate", "--json")
+    assert r["preset"] == "hu-zhou-2007-literal"
+    assert r["target_flutter_speed_m_s"] == 12.5
+    assert r["stiffness_factor"] == pytest.approx(params.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
+    assert r["flutter_speed_m_s"] == pytest.approx(12.5, rel=1e-9)
+    assert r["flutter_frequency_hz"] > 0
+
+
+def test_calibrate_negative_target():
+    run = harwing("calibrate", "--target-flutter-speed", "-1", "--json")
+    assert run.code == 2, run
+    assert run.out == "", run
+    assert "--target-flutter-speed" in run.err_lines[-1], run
+
+
+# --------------------------------------------------------------------------- reproduce
+
+
+def test_reproduce_report(reproduce_run):
+    out, r = reproduce_run
+    report = (out / "report.md").read_text()
+    assert report.startswith("# harwing reproduce")
+    table = [line for line in report.splitlines() if line.startswith("|")]
+    assert table[0].startswith("| quantity |")
+    assert set(table[1]) <= set("|-: ")
+    assert len(table) >= 2 + 6
+    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in table[2:]]
+    references = [row[1] for row in rows]
+    assert "12.5" in references
+    assert "0.753" in references
+    assert all(len(row) == len(rows[0]) for row in rows)
+
+
+def test_reproduce_json(reproduce_run):
+    out, r = reproduce_run
+    keys = {"preset", "uncontrolled", "literal", "calibration", "goland", "typical_section"}
+    assert keys | {"table", "report", "figures"} <= set(r)
+    assert r["preset"] == "hu-zhou-2007"
+    assert r["report"] == "report.md"
+    assert abs(r["uncontrolled"]["flutter_speed_m_s"] - 12.5) < 1e-6
+    assert r["uncontrolled"]["flutter_frequency_hz"] > 0
+    cal = r["calibration"]
+    assert cal["stiffness_factor"] == pytest.approx(params.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
+    assert cal["stored_factor"] == params.CALIBRATED_STIFFNESS_FACTOR
+    assert cal["flutter_speed_m_s"] == pytest.approx(12.5, rel=1e-9)
+    assert r["goland"]["flutter_speed_m_s"] == pytest.approx(137.2, rel=0.015)
+    assert r["typical_section"]["reduced_flutter_speed"] == pytest.approx(2.18, rel=0.02)
+    # The Table 1 wing read literally is far too soft: it flutters well below 12.5 m/s.
+    assert 0 < r["literal"]["flutter_speed_m_s"] < 1.0
+    refs = {row["reference"] for row in r["table"]}
+    assert {12.5, 0.753} <= refs
+    assert json.loads((out / "result.json").read_text()) == r
+
+
+def test_reproduce_figures(reproduce_run):
+    out, r = reproduce_run
+    for name in FIGURES:
+        assert f"fig3/{name}" in r["figures"]
+        assert_png(out / "fig3" / name)
+    for rel in r["figures"]:
+        assert_png(out / rel)
+    with np.load(out / "arrays.npz") as npz:
+        assert npz["eigenvalues"].shape[0] == npz["speeds"].shape[0]
+
+
+# --------------------------------------------------------------------------- invalid input
+
+BAD_TOML = "{bad_toml}"
+
+
+BAD_INPUTS = [
+    (["flutter", "--set", "wing.mass=-1"], ["wing.mass", "> 0"]),
+    (["flutter", "--set", "wing.semispn=4"], ["wing.semispn", "did you mean wing.semispan"]),
+    (["flutter", "--set", "air.density=0"], ["air.density", "> 0"]),
+    (["flutter", "--set", "wing.elastic_axis=1.2"], ["wing.elastic_axis", "1.2"]),
+    (["flutter", "--set", "dampers.positions=[1.0, 9.0]"], ["dampers.positions", "semispan"]),
+    (["flutter", "--set", "model.n_bending=1.5"], ["model.n_bending", "integer"]),
+    (["flutter", "--set", "wing.mass=nan"], ["wing.mass", "finite"]),
+    (["flutter", "--set", "wing.mass=true"], ["wing.mass", "number"]),
+    (["flutter", "--set", "wing.mass=abc"], ["wing.mass", "abc"]),
+    (["flutter", "--set", "wings.mass=1"], ["wings.mass", "did you mean wing"]),
+    (["flutter", "--set", "dampers.viscous_size=-1"], ["dampers.viscous_size", ">= 0"]),
+    (["flutter", "--config", "/nonexistent.toml"], ["/nonexistent.toml"]),
+    (["flutter", "--config", BAD_TOML], ["bad.toml", "not valid TOML"]),
+    (["flutter", "--preset", "nosuch"], ["preset", "nosuch", "hu-zhou-2007"]),
+    (["flutter", "--control", "bogus"], ["--control", "bogus"]),
+    (["flutter", "--speed-max", "-3"], ["--speed-max"]),
+    (["flutter", "--speed-min", "20", "--speed-max", "10"], ["--speed-max", "--speed-min"]),
+    (["sweep", "--speeds", "5", "20", "1"], ["--speeds", "N"]),
+    (["sweep", "--speeds", "5", "inf", "10"], ["--speeds", "MIN < MAX"]),
+    (["nosuch"], ["nosuch", "flutter"]),
+    ([], ["command"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"), BAD_INPUTS, ids=[" ".join(a) or "no-command" for a, _ in BAD_INPUTS]
+)
+def test_invalid_input(argv, needles, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[wing\nmass = 1\n")
+    argv = [str(bad) if a == BAD_TOML else a for a in argv]
+    if argv:
+        argv.append("--json")
+    assert_invalid(harwing(*argv), *needles)
+
+
+def test_invalid_config_file_key(tmp_path):
+    file = tmp_path / "typo.toml"
+    file.write_text('preset = "goland"\n[air]\ndensty = 1.0\n')
+    assert_invalid(
+        harwing("flutter", "--config", str(file), "--json"), "air.densty", "air.density"
+    )
+
+
+# --------------------------------------------------------------------------- help
+
+
+@pytest.mark.parametrize("command", ["flutter", "sweep", "calibrate", "reproduce"])
+def test_subcommand_help(command):
+    run = harwing(command, "--help")
+    assert run.code == 0, run
+    assert run.out.startswith(f"usage: harwing {command}")
+    for option in ("--preset", "--config", "--set", "--json", "--out"):
+        assert option in run.out, option
+
+
+def test_top_level_help():
+    run = harwing("--help")
+    assert run.code == 0, run
+    assert run.out.startswith("usage: harwing")
+    for command in ("flutter", "sweep", "calibrate", "reproduce"):
+        assert command in run.out
+
+
+# --------------------------------------------------------------------------- subprocess
+
+
+def _subprocess(tmp_path, *argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "harwing_jax.cli", *argv],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_subprocess_json_stdout_is_one_object(tmp_path):
+    proc = _subprocess(tmp_path, "flutter", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.endswith("}\n"), proc.stdout
+    assert proc.stdout.count("\n") == 1, proc.stdout
+    result = json.loads(proc.stdout)  # raises on anything besides one JSON value
+    assert isinstance(result, dict)
+    assert abs(result["flutter_speed_m_s"] - 12.5) < 1e-6
+    assert "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []  # no --out: nothing written
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["flutter", "--set", "wing.mass=-1", "--json"], "wing.mass"),
+        (["flutter", "--preset", "nosuch", "--json"], "nosuch"),
+    ],
+)
+def test_subprocess_invalid_input(tmp_path, argv, needle):
+    proc = _subprocess(tmp_path, *argv)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert needle in lines[0]
+
+
+# --------------------------------------------------------------------------- known gaps
+# SPEC 10 behaviour the CLI does not have yet; strict, so a fix turns these into failures
+# that say the marker can go.
+
+
+@pytest.mark.xfail(strict=True, reason="progress line printed to stderr before the error")
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sweep", "--devices", "99", "--speeds", "5", "20", "11", "--json"],
+        ["calibrate", "--target-flutter-speed", "-1", "--json"],
+    ],
+)
+def test_invalid_input_stderr_is_one_line(argv):
+    assert len(harwing(*argv).err_lines) == 1
+
+
+@pytest.mark.xfail(strict=True, reason="unwritable --out: OSError traceback, exit code 1")
+def test_unwritable_out_is_invalid_input(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    run = harwing("flutter", "--out", str(blocker / "sub"), "--json")  # raises today
+    assert run.code == 2, run
+    assert len(run.err_lines) == 1, run
