@@ -156,12 +156,15 @@ def _sweep_speeds(args, cfg):
 
 
 def cmd_sweep(args) -> dict:
-    from .flutter import flutter, sweep
+    from .control import check_control
+    from .flutter import check_devices, flutter, sweep
     from .plots import save_sweep_figures
 
     cfg = _load(args)
     lo, hi, n = _sweep_speeds(args, cfg)
     speeds = np.linspace(lo, hi, n)
+    check_devices(args.devices)
+    check_control(cfg, args.control)
     _progress(f"sweeping {n} speeds in [{lo:g}, {hi:g}] m/s on {args.devices} device(s)")
     sw = sweep(cfg, speeds, args.control, devices=args.devices)
     rep = flutter(cfg, args.control, speed_min=max(lo, 1e-6), speed_max=hi)
@@ -178,15 +181,6 @@ def cmd_sweep(args) -> dict:
     }
     if args.out:
         eigs = np.asarray(sw.eigenvalues)
-        write_run(
-            args.out,
-            cfg,
-            result,
-            speeds=np.asarray(sw.speeds),
-            eigenvalues=eigs,
-            frequency_hz=np.asarray(sw.frequency_hz),
-            damping_ratio=np.asarray(sw.damping_ratio),
-        )
         paths = save_sweep_figures(
             args.out,
             np.asarray(sw.speeds),
@@ -196,13 +190,22 @@ def cmd_sweep(args) -> dict:
             title=cfg.name,
         )
         result["figures"] = [p.name for p in paths]
+        write_run(
+            args.out,
+            cfg,
+            result,
+            speeds=np.asarray(sw.speeds),
+            eigenvalues=eigs,
+            frequency_hz=np.asarray(sw.frequency_hz),
+            damping_ratio=np.asarray(sw.damping_ratio),
+        )
     return result
 
 
 def cmd_calibrate(args) -> dict:
     import dataclasses
 
-    from .flutter import calibrate_stiffness_factor
+    from .flutter import calibrate_stiffness_factor, check_target_speed
     from .params import CALIBRATED_STIFFNESS_FACTOR, FlutterSearch
 
     cfg = _load(args)
@@ -212,6 +215,7 @@ def cmd_calibrate(args) -> dict:
         cfg = dataclasses.replace(
             cfg, flutter=FlutterSearch(lo, hi, n_speeds=cfg.flutter.n_speeds)
         )
+    check_target_speed(args.target_flutter_speed)
     _progress(f"calibrating {cfg.name} to a flutter speed of {args.target_flutter_speed} m/s")
     cal = calibrate_stiffness_factor(cfg, args.target_flutter_speed)
     result = {
@@ -266,7 +270,14 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"harwing {args.command}: {e}", file=sys.stderr)
         return EXIT_INVALID
-    except (FloatingPointError, ArithmeticError) as e:
+    except OSError as e:
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        print(
+            f"harwing {args.command}: --out: cannot write{where}: {e.strerror or e}",
+            file=sys.stderr,
+        )
+        return EXIT_INVALID
+    except ArithmeticError as e:  # FloatingPointError included
         print(f"harwing {args.command}: numerical failure: {e}", file=sys.stderr)
         return EXIT_NUMERICAL
     from .io import jsonable

@@ -397,10 +397,7 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
     (target/U_f(1))^2 is already the answer and Newton confirms it in one or two steps; the
     search range is scaled by sqrt(F/F0) to follow the flutter point.
     """
-    if not (jnp.isfinite(target_speed) and target_speed > 0):
-        raise ValueError(
-            f"--target-flutter-speed = {target_speed} is invalid: must be a finite speed > 0 m/s"
-        )
+    check_target_speed(target_speed)
     base = flutter(cfg, control)
     if not base.found:
         raise ValueError(
@@ -457,6 +454,23 @@ def _eigs_of(system, speeds):
 _track_jit = jax.jit(track_modes)
 
 
+def check_devices(devices) -> None:
+    """ValueError unless ``devices`` is a count of visible JAX devices."""
+    available = len(jax.devices())
+    if isinstance(devices, bool) or not isinstance(devices, int) or not 1 <= devices <= available:
+        raise ValueError(
+            f"--devices = {devices} is invalid: must be an integer in [1, {available}] "
+            "(the JAX devices visible to this process)"
+        )
+
+
+def check_target_speed(target_speed) -> None:
+    if not (np.isfinite(target_speed) and target_speed > 0):
+        raise ValueError(
+            f"--target-flutter-speed = {target_speed} is invalid: must be a finite speed > 0 m/s"
+        )
+
+
 def sweep(cfg, speeds, control: str = "none", *, devices: int = 1) -> Sweep:
     """Tracked eigenvalues of ``cfg`` closed by ``control`` at each speed (m/s).
 
@@ -469,12 +483,7 @@ def sweep(cfg, speeds, control: str = "none", *, devices: int = 1) -> Sweep:
         raise ValueError("--speeds: need at least two speeds (MIN MAX N with N >= 2)")
     if not bool(jnp.all(jnp.isfinite(speeds)) & jnp.all(speeds >= 0)):
         raise ValueError("--speeds: every speed must be finite and >= 0 m/s")
-    available = len(jax.devices())
-    if isinstance(devices, bool) or not isinstance(devices, int) or not 1 <= devices <= available:
-        raise ValueError(
-            f"--devices = {devices} is invalid: must be an integer in [1, {available}] "
-            "(the JAX devices visible to this process)"
-        )
+    check_devices(devices)
     n = speeds.shape[0]
     grid = speeds
     if devices > 1:

@@ -238,11 +238,12 @@ def vg_figure(
     flutter_speed: float | None = None,
     title: str = "",
 ) -> Figure:
-    """V-g diagram, g = 2 zeta = -2 Re/|lambda|: flutter is where a mode's g falls below 0."""
+    """V-g diagram in the classical sign, g = 2 Re/|lambda| = -2 zeta: the structural damping
+    a mode would need to be neutral, so flutter is where a mode's g rises through 0."""
     u, lam = _as_arrays(speeds, eigenvalues)
     up = _upper(lam)
     fig = _upper_branch_figure(
-        u, lam, -2.0 * up.real / np.abs(up), flutter_speed, title, "Damping, g = 2ζ (–)"
+        u, lam, 2.0 * up.real / np.abs(up), flutter_speed, title, "g = −2ζ (> 0: unstable)"
     )
     fig.axes[0].axhline(0.0, color="k", lw=0.8, zorder=1.5)
     return fig

@@ -284,7 +284,7 @@ def test_sweep_out_arrays_and_figures(sweep_run):
     assert np.all(growth[speeds > v_f + 0.3] > 0)
     for name in FIGURES:
         assert_png(out / name)
-    assert (out / "result.json").is_file()
+    assert json.loads((out / "result.json").read_text()) == r  # figures listed in both
     assert load_config(file=out / "config.toml").name == "hu-zhou-2007"
 
 
@@ -486,7 +486,6 @@ def test_subprocess_invalid_input(tmp_path, argv, needle):
 # that say the marker can go.
 
 
-@pytest.mark.xfail(strict=True, reason="progress line printed to stderr before the error")
 @pytest.mark.parametrize(
     "argv",
     [
@@ -498,7 +497,6 @@ def test_invalid_input_stderr_is_one_line(argv):
     assert len(harwing(*argv).err_lines) == 1
 
 
-@pytest.mark.xfail(strict=True, reason="unwritable --out: OSError traceback, exit code 1")
 def test_unwritable_out_is_invalid_input(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")

@@ -59,7 +59,7 @@ def test_axis_labels_and_markers():
     assert _line(fig, 4).get_color() == _line(fig, 5).get_color() != _line(fig, 0).get_color()
     assert _line(fig, 0).get_color() == _line(fig, 1).get_color()
     assert _line(fig, 2).get_color() == _line(fig, 3).get_color()
-    assert "g = 2ζ" in plots.vg_figure(SPEEDS, e).axes[0].get_ylabel()
+    assert "g = −2ζ" in plots.vg_figure(SPEEDS, e).axes[0].get_ylabel()
     assert plots.vf_figure(SPEEDS, e).axes[0].get_ylabel() == "Frequency (Hz)"
 
 
@@ -90,8 +90,8 @@ def test_real_segment_is_masked(make):
 def test_vg_values():
     e = _sweep()
     y = np.asarray(_line(plots.vg_figure(SPEEDS, e), 0).get_ydata(), float)
-    np.testing.assert_allclose(y, -2.0 * e[:, 0].real / np.abs(e[:, 0]))
-    assert y[SPEEDS < 5.0].min() > 0.0 > y[SPEEDS > 5.0].max()  # stable -> flutter
+    np.testing.assert_allclose(y, 2.0 * e[:, 0].real / np.abs(e[:, 0]))
+    assert y[SPEEDS < 5.0].max() < 0.0 < y[SPEEDS > 5.0].min()  # stable -> flutter
 
 
 def test_bad_shapes():
