@@ -48,6 +48,10 @@ class Aeroelastic(eqx.Module):
     """Decay rates of the lag states per unit speed, 1/m."""
     damper_shapes: Float[Array, "n_dampers n_dof"]
     """e3^T A(y_Dj): the aileron deflection beta(y_Dj) = damper_shapes @ q."""
+    polynomial: Float[Array, "3 n_states n_states"]
+    """A0, A1, A2 with As(U) = A0 + U A1 + U^2 A2."""
+    inputs: Float[Array, "n_states n_dampers"]
+    """B_D."""
 
     @property
     def n_dof(self) -> int:
@@ -62,37 +66,26 @@ class Aeroelastic(eqx.Module):
         return self.damper_shapes.shape[0]
 
     def state_matrix(self, speed: Float[Array, ""]) -> Float[Array, "n_states n_states"]:
-        """As(U), Eq. 19, at airspeed ``speed`` (m/s)."""
-        U = speed
-        n, nl = self.n_dof, self.lag_poles.shape[0]
-        Minv = jnp.linalg.inv(self.mass)
-        K = self.structure.stiffness + U**2 * self.aero_stiffness
-        C = self.structure.damping + U * self.aero_damping
-        top = jnp.concatenate([jnp.zeros((n, n)), jnp.eye(n), jnp.zeros((n, nl))], axis=1)
-        mid = jnp.concatenate([-Minv @ K, -Minv @ C, -(U**2) * Minv @ self.lag_load], axis=1)
-        bot = jnp.concatenate(
-            [U * self.lag_disp, self.lag_rate, -U * jnp.diag(self.lag_poles)], axis=1
-        )
-        return jnp.concatenate([top, mid, bot], axis=0)
+        """As(U), Eq. 19, at airspeed ``speed`` (m/s): A0 + U A1 + U^2 A2 exactly, since
+        the mass matrix does not depend on U (the polynomial is formed once in assemble)."""
+        A0, A1, A2 = self.polynomial
+        return A0 + speed * A1 + speed**2 * A2
 
     def input_matrix(self) -> Float[Array, "n_states n_dampers"]:
         """B_D of Eq. 21: concentrated hinge moments (N m, trailing edge down)."""
-        n, nl = self.n_dof, self.lag_poles.shape[0]
-        Bq = jnp.linalg.solve(self.mass, self.damper_shapes.T)
-        nd = self.n_dampers
-        return jnp.concatenate([jnp.zeros((n, nd)), Bq, jnp.zeros((nl, nd))], axis=0)
+        return self.inputs
+
+    def _select(self, block: int) -> Float[Array, "n_dampers n_states"]:
+        rows = jnp.zeros((self.n_dampers, self.n_states))
+        return rows.at[:, block * self.n_dof : (block + 1) * self.n_dof].set(self.damper_shapes)
 
     def damper_deflection(self) -> Float[Array, "n_dampers n_states"]:
         """Rows selecting beta(y_Dj) from the state."""
-        nl = self.lag_poles.shape[0]
-        z = jnp.zeros_like(self.damper_shapes)
-        return jnp.concatenate([self.damper_shapes, z, jnp.zeros((self.n_dampers, nl))], axis=1)
+        return self._select(0)
 
     def damper_rate(self) -> Float[Array, "n_dampers n_states"]:
         """Rows selecting beta_dot(y_Dj) from the state (Eq. 25, read modally)."""
-        nl = self.lag_poles.shape[0]
-        z = jnp.zeros_like(self.damper_shapes)
-        return jnp.concatenate([z, self.damper_shapes, jnp.zeros((self.n_dampers, nl))], axis=1)
+        return self._select(1)
 
     def structural_energy_weight(self) -> Float[Array, "n_states n_states"]:
         """blkdiag(K_s, M_s, 0): X^T W X / 2 is the structural energy (SPEC 7)."""
@@ -127,9 +120,32 @@ def assemble(cfg: Config) -> Aeroelastic:
         shapes = Ad[:, 2, :]
     else:
         shapes = jnp.zeros((0, n))
+    M = struct.mass + Ma
+    nl = 2 * Na
+    # One factorisation of M for every speed-independent block of As(U) and B_D.
+    Minv = jnp.linalg.solve(
+        M, jnp.concatenate([struct.stiffness, struct.damping, Ca, Ka, G, shapes.T], axis=1)
+    )
+    MK, MC, MCa, MKa = (Minv[:, i * n : (i + 1) * n] for i in range(4))
+    MG = Minv[:, 4 * n : 4 * n + nl]
+    Bq = Minv[:, 4 * n + nl :]
+    Z = jnp.zeros
+    A0 = jnp.block(
+        [
+            [Z((n, n)), jnp.eye(n), Z((n, nl))],
+            [-MK, -MC, Z((n, nl))],
+            [Z((nl, n)), Lr, Z((nl, nl))],
+        ]
+    )
+    A1 = jnp.block(
+        [[Z((n, 2 * n + nl))], [Z((n, n)), -MCa, Z((n, nl))], [Ld, Z((nl, n)), -jnp.diag(poles)]]
+    )
+    A2 = jnp.block([[Z((n, 2 * n + nl))], [-MKa, Z((n, n)), -MG], [Z((nl, 2 * n + nl))]])
+    nd = shapes.shape[0]
+    B = jnp.concatenate([Z((n, nd)), Bq, Z((nl, nd))], axis=0)
     return Aeroelastic(
         structure=struct,
-        mass=struct.mass + Ma,
+        mass=M,
         aero_damping=Ca,
         aero_stiffness=Ka,
         lag_load=G,
@@ -137,4 +153,6 @@ def assemble(cfg: Config) -> Aeroelastic:
         lag_disp=Ld,
         lag_poles=poles,
         damper_shapes=shapes,
+        polynomial=jnp.stack([A0, A1, A2]),
+        inputs=B,
     )

@@ -114,20 +114,32 @@ def _design(cfg) -> dict:
     }
 
 
+def _with_range(cfg, args):
+    """``--speed-min/--speed-max`` folded into ``cfg.flutter``, so that the config.toml
+    written to --out records the range that actually ran (validated by the library)."""
+    import dataclasses
+
+    if args.speed_min is None and args.speed_max is None:
+        return cfg
+    lo = cfg.flutter.speed_min if args.speed_min is None else args.speed_min
+    hi = cfg.flutter.speed_max if args.speed_max is None else args.speed_max
+    return dataclasses.replace(
+        cfg, flutter=dataclasses.replace(cfg.flutter, speed_min=lo, speed_max=hi)
+    )
+
+
 def cmd_flutter(args) -> dict:
     from .config import flat_float_keys, get_value
     from .flutter import flutter, flutter_speed_gradient
 
-    cfg = _load(args)
-    rep = flutter(cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max)
+    cfg = _with_range(_load(args), args)
+    rep = flutter(cfg, args.control)
     result = {"preset": cfg.name, **rep.to_dict(), **_design(cfg)}
     if args.gradient:
         if not rep.found:
             result["gradient"] = None
         else:
-            _, grad = flutter_speed_gradient(
-                cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max
-            )
+            _, grad = flutter_speed_gradient(cfg, args.control)
             result["gradient"] = {
                 k: float(np.asarray(get_value(grad, k))) for k in flat_float_keys(cfg)
             }
@@ -203,18 +215,10 @@ def cmd_sweep(args) -> dict:
 
 
 def cmd_calibrate(args) -> dict:
-    import dataclasses
-
     from .flutter import calibrate_stiffness_factor, check_target_speed
-    from .params import CALIBRATED_STIFFNESS_FACTOR, FlutterSearch
+    from .params import CALIBRATED_STIFFNESS_FACTOR
 
-    cfg = _load(args)
-    if args.speed_min is not None or args.speed_max is not None:
-        lo = cfg.flutter.speed_min if args.speed_min is None else args.speed_min
-        hi = cfg.flutter.speed_max if args.speed_max is None else args.speed_max
-        cfg = dataclasses.replace(
-            cfg, flutter=FlutterSearch(lo, hi, n_speeds=cfg.flutter.n_speeds)
-        )
+    cfg = _with_range(_load(args), args)
     check_target_speed(args.target_flutter_speed)
     _progress(f"calibrating {cfg.name} to a flutter speed of {args.target_flutter_speed} m/s")
     cal = calibrate_stiffness_factor(cfg, args.target_flutter_speed)

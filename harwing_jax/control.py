@@ -43,7 +43,7 @@ class ViscousHingeDampers(eqx.Module):
         return self.size[:, None] * plant.damper_rate()
 
     def closed_loop_matrix(self, plant: Aeroelastic, speed: Array) -> Array:
-        return plant.state_matrix(speed) - plant.input_matrix() @ self.gain(plant)
+        return plant.state_matrix(speed) - plant.inputs @ self.gain(plant)
 
 
 class ClosedLoop(eqx.Module):

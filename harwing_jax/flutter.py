@@ -41,7 +41,12 @@ __all__ = [
 
 # LAPACK returns real eigenvalues of a real matrix with an imaginary part of exactly zero;
 # this relative threshold only keeps the two members of a barely split pair apart.
-_OSC_TOL = 1e-9
+OSCILLATORY_TOL = 1e-9
+# A crossing must rise above roundoff: Re(lambda) of a neutral mode is ~1e-16 |A| of noise.
+_NOISE = 1e-10
+# At a genuine crossing the critical eigenvalue's real part is zero to roundoff; a larger
+# residual means the margin jumped (an unstable real pair turning complex), not a crossing.
+_CROSSING_TOL = 1e-8
 # Fixed-count bisection halves the bracketing grid interval down to below machine precision
 # (2^-60 of it). A fixed count keeps it vmappable with no runtime error branch; optimistix's
 # Bisection also demands |f| < atol, which roundoff in Re(lambda) cannot always meet.
@@ -53,6 +58,7 @@ class FlutterStatus(enum.IntEnum):
     STABLE_IN_RANGE = 1
     UNSTABLE_AT_MIN = 2
     NON_FINITE = 3
+    NO_CROSSING = 4
 
 
 STATUS_MESSAGES = {
@@ -60,11 +66,13 @@ STATUS_MESSAGES = {
     FlutterStatus.STABLE_IN_RANGE: "no crossing into Re > 0 in the searched speed range",
     FlutterStatus.UNSTABLE_AT_MIN: "already unstable at the lowest searched speed",
     FlutterStatus.NON_FINITE: "non-finite eigenvalues in the searched speed range",
+    FlutterStatus.NO_CROSSING: "the largest oscillatory real part jumps through zero without a "
+    "crossing (an unstable real pair turning complex), so no flutter point is defined",
 }
 
 
 def _oscillatory(eigs: Complex[Array, " n"]) -> Bool[Array, " n"]:
-    return jnp.abs(eigs.imag) > _OSC_TOL * (1.0 + jnp.abs(eigs))
+    return jnp.abs(eigs.imag) > OSCILLATORY_TOL * (1.0 + jnp.abs(eigs))
 
 
 def flutter_margin(eigs: Complex[Array, " n"]) -> Float[Array, ""]:
@@ -91,10 +99,10 @@ def _bracket(system, lo, hi, n_grid: int, margin):
 
     def at(U):
         eigs = _eigvals(system, U)
-        return margin(eigs), jnp.all(jnp.isfinite(eigs))
+        return margin(eigs), jnp.all(jnp.isfinite(eigs)), 1.0 + jnp.max(jnp.abs(eigs))
 
-    g, finite = jax.vmap(at)(speeds)
-    unstable = g >= 0.0
+    g, finite, scale = jax.vmap(at)(speeds)
+    unstable = g > _NOISE * scale
     crossing = unstable[1:] & ~unstable[:-1]
     k = jnp.argmax(crossing)
     status = jnp.where(
@@ -127,11 +135,18 @@ def _critical_index(eigs):
 
 
 @eqx.filter_custom_jvp
-def _refine(system, a, b):
-    """Flutter speed (m/s) and frequency (rad/s) inside the bracket [a, b]."""
+def _refine(system, a, b, bracketed):
+    """Flutter speed (m/s) and frequency (rad/s) inside the bracket [a, b]; NaN (and NaN
+    tangents) unless ``bracketed`` and the bisection ends on a genuine crossing."""
     U = _bisect(system, a, b, flutter_margin)
     eigs = _eigvals(system, U)
-    return U, eigs[_critical_index(eigs)].imag
+    lam = eigs[_critical_index(eigs)]
+    ok = (
+        bracketed
+        & _oscillatory(lam[None])[0]
+        & (jnp.abs(lam.real) <= _CROSSING_TOL * (1.0 + jnp.max(jnp.abs(eigs))))
+    )
+    return jnp.where(ok, U, jnp.nan), jnp.where(ok, lam.imag, jnp.nan)
 
 
 def _eigen_pair(A, lam):
@@ -143,9 +158,9 @@ def _eigen_pair(A, lam):
 
 @_refine.def_jvp
 def _refine_jvp(primals, tangents):
-    system, a, b = primals
-    t_system, _, _ = tangents
-    U, omega = _refine(system, a, b)
+    system, a, b, bracketed = primals
+    t_system = tangents[0]
+    U, omega = _refine(system, a, b, bracketed)
     A = system.state_matrix(U)
     eigs = jnp.linalg.eigvals(A)
     lam = eigs[_critical_index(eigs)]
@@ -170,33 +185,39 @@ class CriticalPoint(eqx.Module):
     """Flutter and divergence of one linear system over one speed range."""
 
     flutter_speed: Float[Array, ""]
-    """m/s; NaN unless ``flutter_status`` is FOUND. Differentiable."""
+    """m/s; NaN unless ``flutter_status`` is FOUND. Differentiable (NaN gradient if not)."""
     flutter_frequency: Float[Array, ""]
     """rad/s at the flutter speed; NaN unless found. Differentiable."""
     flutter_status: Int[Array, ""]
     divergence_speed: Float[Array, ""]
-    """m/s; NaN unless ``divergence_status`` is FOUND."""
+    """m/s; NaN unless ``divergence_status`` is FOUND. Not differentiated (zero gradient)."""
     divergence_status: Int[Array, ""]
 
 
 def critical_point(
-    system: PyTree, speed_min: Array, speed_max: Array, n_speeds: int = 200
+    system: PyTree,
+    speed_min: Float[Array, ""],
+    speed_max: Float[Array, ""],
+    n_speeds: int = 200,
 ) -> CriticalPoint:
     """Flutter (oscillatory crossing) and divergence (real crossing) in [min, max]."""
     lo = jnp.asarray(speed_min, float)
     hi = jnp.asarray(speed_max, float)
     frozen = _no_grad(system)
     a, b, f_status = _bracket(frozen, lo, hi, n_speeds, flutter_margin)
-    U, omega = _refine(system, jax.lax.stop_gradient(a), jax.lax.stop_gradient(b))
-    found = f_status == FlutterStatus.FOUND
+    bracketed = f_status == FlutterStatus.FOUND
+    U, omega = _refine(system, jax.lax.stop_gradient(a), jax.lax.stop_gradient(b), bracketed)
+    f_status = jnp.where(bracketed & jnp.isnan(U), FlutterStatus.NO_CROSSING, f_status)
     da, db, d_status = _bracket(frozen, lo, hi, n_speeds, divergence_margin)
-    Ud = _bisect(frozen, da, db, divergence_margin)
-    nan = jnp.nan
+    diverges = d_status == FlutterStatus.FOUND
+    Ud = jax.lax.cond(
+        diverges, lambda: _bisect(frozen, da, db, divergence_margin), lambda: jnp.nan * da
+    )
     return CriticalPoint(
-        flutter_speed=jnp.where(found, U, nan),
-        flutter_frequency=jnp.where(found, omega, nan),
+        flutter_speed=U,
+        flutter_frequency=omega,
         flutter_status=f_status,
-        divergence_speed=jnp.where(d_status == FlutterStatus.FOUND, Ud, nan),
+        divergence_speed=Ud,
         divergence_status=d_status,
     )
 
@@ -254,7 +275,7 @@ class Sweep(eqx.Module):
 
     @property
     def damping_ratio(self) -> Float[Array, "n_speeds n_states"]:
-        """zeta = -Re(lambda)/|lambda| (V-g diagrams show g = 2 zeta)."""
+        """zeta = -Re(lambda)/|lambda| (the V-g plots show g = -2 zeta)."""
         return -self.eigenvalues.real / jnp.maximum(jnp.abs(self.eigenvalues), 1e-300)
 
     @property
@@ -332,13 +353,16 @@ def flutter_point(cfg, control: str = "none", *, speed_min=None, speed_max=None)
     """
     _prepare(cfg, control)
     lo, hi = _search_range(cfg, speed_min, speed_max)
-    return _critical_point_of(cfg, control, jnp.asarray(lo, float), jnp.asarray(hi, float))
+    # Floats become arrays so that new values reuse the compiled core (and can be traced).
+    return _critical_point_of(
+        as_arrays(cfg), control, jnp.asarray(lo, float), jnp.asarray(hi, float)
+    )
 
 
 def flutter(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> FlutterReport:
     """Flutter and divergence speeds of a configuration, as plain numbers."""
     lo, hi = _search_range(cfg, speed_min, speed_max)
-    cp = flutter_point(as_arrays(cfg), control, speed_min=lo, speed_max=hi)
+    cp = flutter_point(cfg, control, speed_min=lo, speed_max=hi)
     f_status = FlutterStatus(int(cp.flutter_status))
     d_status = FlutterStatus(int(cp.divergence_status))
     if FlutterStatus.NON_FINITE in (f_status, d_status):
@@ -389,13 +413,27 @@ class Calibration(eqx.Module):
     """The starting guess (target/U_f)^2 from the base wing's own flutter speed."""
 
 
+@eqx.filter_jit
+def _calibrate_newton(arrays, control: str, log_f0, lo0, hi0, target):
+    def residual(log_f, _):
+        s = jnp.exp(0.5 * log_f)
+        system = make_system(scale_stiffness(arrays, s**2), control)
+        cp = critical_point(system, lo0 * s, hi0 * s, arrays.flutter.n_speeds)
+        return jnp.log(cp.flutter_speed) - jnp.log(target)
+
+    sol = optx.root_find(
+        residual, optx.Newton(rtol=1e-13, atol=1e-13), log_f0, max_steps=20, throw=False
+    )
+    return sol.value, sol.result, sol.stats["num_steps"]
+
+
 def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") -> Calibration:
     """F such that the wing with stiffnesses times F flutters at ``target_speed`` (m/s).
 
     Newton on log U_f(log F) = log target, with the exact implicit derivative of the flutter
     speed. For this model U_f is exactly proportional to sqrt(F), so the starting guess
     (target/U_f(1))^2 is already the answer and Newton confirms it in one or two steps; the
-    search range is scaled by sqrt(F/F0) to follow the flutter point.
+    base search range is scaled by sqrt(F) to follow the flutter point.
     """
     check_target_speed(target_speed)
     base = flutter(cfg, control)
@@ -405,30 +443,13 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
             f"{base.speed_max}] m/s ({base.reason}); widen --speed-min/--speed-max"
         )
     F0 = (target_speed / base.flutter_speed_m_s) ** 2
-    arrays = as_arrays(cfg)
     lo0, hi0 = base.speed_min, base.speed_max
-
-    def residual(log_f, _):
-        F = jnp.exp(log_f)
-        s = jnp.sqrt(F)
-        cp = critical_point(
-            make_system(scale_stiffness(arrays, F), control),
-            lo0 * s,
-            hi0 * s,
-            cfg.flutter.n_speeds,
-        )
-        return jnp.log(cp.flutter_speed) - jnp.log(target_speed)
-
-    sol = optx.root_find(
-        eqx.filter_jit(residual),
-        optx.Newton(rtol=1e-13, atol=1e-13),
-        jnp.log(jnp.asarray(F0)),
-        max_steps=20,
-        throw=False,
+    log_f, result, steps = _calibrate_newton(
+        as_arrays(cfg), control, jnp.log(F0), lo0, hi0, jnp.asarray(float(target_speed))
     )
-    if sol.result != optx.RESULTS.successful:
-        raise FloatingPointError(f"calibrate: Newton did not converge ({sol.result})")
-    F = float(jnp.exp(sol.value))
+    if result != optx.RESULTS.successful:
+        raise FloatingPointError(f"calibrate: Newton did not converge ({result})")
+    F = float(jnp.exp(log_f))
     check = flutter(
         scale_stiffness(cfg, F), control, speed_min=lo0 * F**0.5, speed_max=hi0 * F**0.5
     )
@@ -436,7 +457,7 @@ def calibrate_stiffness_factor(cfg, target_speed: float, control: str = "none") 
         factor=F,
         flutter_speed_m_s=check.flutter_speed_m_s,
         flutter_frequency_hz=check.flutter_frequency_hz,
-        newton_steps=int(sol.stats["num_steps"]),
+        newton_steps=int(steps),
         initial_factor=float(F0),
     )
 

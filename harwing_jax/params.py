@@ -223,7 +223,7 @@ class Config(eqx.Module):
 
 # Stiffness factor F that makes the uncontrolled Table 1 wing flutter at 12.5 m/s.
 # Computed by `harwing calibrate --target-flutter-speed 12.5` on the literal preset;
-# tests/test_calibration.py recomputes it.
+# tests/test_flutter.py::test_stored_calibration_factor_is_recomputed recomputes it.
 CALIBRATED_STIFFNESS_FACTOR = 2017.7982304010
 
 

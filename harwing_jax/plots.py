@@ -30,6 +30,8 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from numpy.typing import ArrayLike  # noqa: E402
 
+from .flutter import OSCILLATORY_TOL  # noqa: E402
+
 __all__ = [
     "real_part_figure",
     "root_locus_figure",
@@ -38,7 +40,6 @@ __all__ = [
     "save_sweep_figures",
 ]
 
-_OSC_TOL = 1e-9  # as harwing_jax.flutter._OSC_TOL
 _FIGSIZE = (6.4, 4.0)
 _THIN = dict(color="0.6", lw=0.6, zorder=1)
 
@@ -55,7 +56,7 @@ def _as_arrays(speeds: ArrayLike, eigenvalues: ArrayLike) -> tuple[np.ndarray, n
 
 
 def _oscillatory(lam: np.ndarray) -> np.ndarray:
-    return np.abs(lam.imag) > _OSC_TOL * (1.0 + np.abs(lam))
+    return np.abs(lam.imag) > OSCILLATORY_TOL * (1.0 + np.abs(lam))
 
 
 def _conjugate_gap(lam: np.ndarray, osc: np.ndarray, j: int, k: int) -> float:

@@ -5,6 +5,7 @@ Orchestration only: every number comes from the public API (flutter, sweep, cali
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -37,12 +38,35 @@ def _fmt(v, digits=4):
     return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.6g}"
 
 
+def _sweep_range(rep) -> tuple[float, float]:
+    # The paper's Fig. 3 spans about 2.4 flutter speeds (0-30 m/s around 12.5 m/s).
+    hi = 2.4 * rep.flutter_speed_m_s if rep.found else rep.speed_max
+    return rep.speed_min, min(hi, rep.speed_max)
+
+
+def _paper_pair(cfg):
+    """(literal, calibrated) versions of ``cfg``: the user's overrides carry over to both."""
+    F = params.CALIBRATED_STIFFNESS_FACTOR
+    if cfg.name == "hu-zhou-2007":
+        literal = params.scale_stiffness(cfg, 1.0 / F)
+        search = params.hu_zhou_2007_literal().flutter
+        return dataclasses.replace(literal, flutter=search, name="hu-zhou-2007-literal"), cfg
+    if cfg.name == "hu-zhou-2007-literal":
+        calibrated = params.scale_stiffness(cfg, F)
+        search = params.hu_zhou_2007().flutter
+        return cfg, dataclasses.replace(calibrated, flutter=search, name="hu-zhou-2007")
+    raise ValueError(
+        f"--preset = {cfg.name!r} is invalid for reproduce: it reproduces Hu & Zhou (2007); "
+        "allowed: hu-zhou-2007, hu-zhou-2007-literal (Goland and the typical section are "
+        "checked alongside)"
+    )
+
+
 def reproduce(args, cfg, progress=lambda msg: None) -> dict:
     out = pathlib.Path(args.out)
-    rows = []
+    literal, cfg = _paper_pair(cfg)
 
-    progress("literal Table 1 wing")
-    literal = params.hu_zhou_2007_literal()
+    progress("Table 1 read literally")
     lit = flutter(literal)
 
     progress("calibrating the stiffness factor F to 12.5 m/s")
@@ -50,9 +74,8 @@ def reproduce(args, cfg, progress=lambda msg: None) -> dict:
 
     progress(f"uncontrolled flutter of {cfg.name}")
     main = flutter(cfg)
-    progress("eigenvalue sweep for Fig. 3")
-    speeds = np.linspace(0.5, 30.0, 300)
-    sw = sweep(cfg, speeds)
+    progress("eigenvalue sweeps for Fig. 3")
+    sw = sweep(cfg, np.linspace(*_sweep_range(main), 300))
     figs = save_sweep_figures(
         out / "fig3",
         np.asarray(sw.speeds),
@@ -61,13 +84,26 @@ def reproduce(args, cfg, progress=lambda msg: None) -> dict:
         divergence_speed=main.divergence_speed_m_s,
         title=f"{cfg.name}: uncontrolled",
     )
-    lit_sw = sweep(literal, np.linspace(0.01, 1.0, 300))
+    lit_sw = sweep(literal, np.linspace(*_sweep_range(lit), 300))
     figs += save_sweep_figures(
         out / "literal",
         np.asarray(lit_sw.speeds),
         np.asarray(lit_sw.eigenvalues),
         flutter_speed=lit.flutter_speed_m_s,
         title="Table 1 read literally",
+    )
+    on_target = main.found and abs(main.flutter_speed_m_s - PAPER["flutter_speed_m_s"]) < 1e-6
+    lit_k = (
+        2 * np.pi * lit.flutter_frequency_hz * literal.wing.semichord / lit.flutter_speed_m_s
+        if lit.found
+        else None
+    )
+    paper_k = (
+        2
+        * np.pi
+        * PAPER["flutter_frequency_hz"]
+        * literal.wing.semichord
+        / PAPER["flutter_speed_m_s"]
     )
 
     progress("Goland wing and Hodges & Pierce typical section")
@@ -84,20 +120,31 @@ def reproduce(args, cfg, progress=lambda msg: None) -> dict:
             PAPER["flutter_speed_m_s"],
             lit.flutter_speed_m_s,
             "Table 1's stiffnesses are about 2000 times too small for 12.5 m/s "
-            "(see the README); the mechanism and reduced frequency match the paper's",
+            "(see the README); the mechanism is the paper's",
+        ),
+        (
+            "Uncontrolled flutter frequency, Table 1 read literally (Hz)",
+            PAPER["flutter_frequency_hz"],
+            lit.flutter_frequency_hz,
+            f"same cause; reduced frequency k = {_fmt(lit_k, 3)} vs the paper's {paper_k:.3f}",
         ),
         (
             f"Uncontrolled flutter speed, {cfg.name} (m/s)",
             PAPER["flutter_speed_m_s"],
             main.flutter_speed_m_s,
-            f"stiffnesses scaled by the calibrated F = {cal.factor:.6g}: matches by construction",
+            f"stiffnesses times the calibrated F = {params.CALIBRATED_STIFFNESS_FACTOR:.6g}: "
+            "matches by construction"
+            if on_target
+            else f"stiffnesses times the stored F = {params.CALIBRATED_STIFFNESS_FACTOR:.6g}, "
+            f"but this configuration's overrides move the flutter point (recalibrated: "
+            f"F = {cal.factor:.6g})",
         ),
         (
             f"Uncontrolled flutter frequency, {cfg.name} (Hz)",
             PAPER["flutter_frequency_hz"],
             main.flutter_frequency_hz,
-            "a prediction after calibration; the paper does not give the density, the "
-            "strip-width convention or its Jones coefficients beyond Eq. 14",
+            "a prediction after calibration; sensitive to the density, which the paper "
+            "does not give",
         ),
         (
             "Goland wing flutter speed (m/s)",

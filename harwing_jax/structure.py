@@ -30,8 +30,6 @@ __all__ = [
     "structural_model",
 ]
 
-FAMILY_NAMES = ("bending", "torsion", "aileron")
-
 
 @functools.cache
 def clamped_free_roots(n: int) -> tuple[float, ...]:

@@ -338,3 +338,24 @@ def test_non_finite_system_is_reported_not_hidden():
     cp = critical_point(_Broken(), 0.1, 5.0, 10)
     assert int(cp.flutter_status) == FlutterStatus.NON_FINITE
     assert np.isnan(float(cp.flutter_speed))
+
+
+def test_regression_pins(goland, literal):
+    """Pins on this model's own values (not on the published ones), so that a change which
+    stays inside the benchmark tolerances above still shows. An independent NumPy/SciPy
+    re-implementation of SPEC 2-4 written during review gave the same numbers to 1e-12."""
+    assert goland.flutter_speed_m_s == pytest.approx(137.3411654, rel=1e-6)
+    assert 2 * np.pi * goland.flutter_frequency_hz == pytest.approx(69.34166, rel=1e-6)
+    assert literal.flutter_speed_m_s == pytest.approx(0.2782730477, rel=1e-6)
+    assert literal.flutter_frequency_hz == pytest.approx(0.01725704559, rel=1e-6)
+    sec = params.typical_section()
+    assert flutter(sec).flutter_speed_m_s == pytest.approx(2.1703738, rel=1e-6)
+
+
+def test_noise_level_real_parts_are_not_flutter():
+    # In near-vacuum the structure is lightly damped but stable; roundoff in Re(lambda) at
+    # the lowest speeds must not be read as a crossing.
+    # (Without the noise floor this case reads as "already unstable at the lowest speed".)
+    cfg = dataclasses.replace(params.hu_zhou_2007(), air=params.Air(density=1e-9))
+    rep = flutter(cfg, speed_min=1e-3, speed_max=1.0)
+    assert not rep.found and "no crossing" in rep.reason
