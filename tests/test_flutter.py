@@ -250,8 +250,9 @@ def test_gradient_matches_finite_differences(control, speed_fn):
         h = 1e-3 * max(abs(x), 1e-2)
         fd = _richardson(lambda v: float(speed_fn(_set(cfg, name, v), control, lo, hi)), x, h)
         ad = float(get(grad))
-        # The primal is exact to ~1e-12 m/s; the FD noise floor is that over the step.
-        tol = 1e-5 * abs(fd) + 3e-12 / h
+        # Relative 1e-5; the absolute 1e-12 only admits gradients that are zero by symmetry
+        # (the tip damper, where d psi_2/dy = 0), for which the difference is roundoff.
+        tol = 1e-5 * abs(fd) + 1e-12
         assert abs(ad - fd) <= tol, (name, ad, fd)
         checked += 1
     assert checked == 16 + 1 + 4
