@@ -134,18 +134,25 @@ def _critical_index(eigs):
     return jnp.argmax(jnp.where(upper, eigs.real, -jnp.inf))
 
 
-@eqx.filter_custom_jvp
-def _refine(system, a, b, bracketed):
-    """Flutter speed (m/s) and frequency (rad/s) inside the bracket [a, b]; NaN (and NaN
-    tangents) unless ``bracketed`` and the bisection ends on a genuine crossing."""
+def _solve_crossing(system, a, b, bracketed):
+    """Bisected speed, its state matrix and critical eigenvalue, and whether it is genuine."""
     U = _bisect(system, a, b, flutter_margin)
-    eigs = _eigvals(system, U)
+    A = system.state_matrix(U)
+    eigs = jnp.linalg.eigvals(A)
     lam = eigs[_critical_index(eigs)]
     ok = (
         bracketed
         & _oscillatory(lam[None])[0]
         & (jnp.abs(lam.real) <= _CROSSING_TOL * (1.0 + jnp.max(jnp.abs(eigs))))
     )
+    return U, A, lam, ok
+
+
+@eqx.filter_custom_jvp
+def _refine(system, a, b, bracketed):
+    """Flutter speed (m/s) and frequency (rad/s) inside the bracket [a, b]; NaN (and NaN
+    tangents) unless ``bracketed`` and the bisection ends on a genuine crossing."""
+    U, _, lam, ok = _solve_crossing(system, a, b, bracketed)
     return jnp.where(ok, U, jnp.nan), jnp.where(ok, lam.imag, jnp.nan)
 
 
@@ -160,10 +167,10 @@ def _eigen_pair(A, lam):
 def _refine_jvp(primals, tangents):
     system, a, b, bracketed = primals
     t_system = tangents[0]
-    U, omega = _refine(system, a, b, bracketed)
-    A = system.state_matrix(U)
-    eigs = jnp.linalg.eigvals(A)
-    lam = eigs[_critical_index(eigs)]
+    U, A, lam, ok = _solve_crossing(system, a, b, bracketed)
+    # Off a genuine crossing the outputs are NaN, and so are their tangents.
+    U = jnp.where(ok, U, jnp.nan)
+    omega = jnp.where(ok, lam.imag, jnp.nan)
     w, v = _eigen_pair(A, lam)
     scale = jnp.vdot(w, v)
 
@@ -283,11 +290,14 @@ class Sweep(eqx.Module):
         return _oscillatory(self.eigenvalues)
 
 
+def _eigvals_over(system, speeds: Float[Array, " n_speeds"]) -> Complex[Array, "n_speeds n"]:
+    return jax.vmap(lambda U: _eigvals(system, U))(speeds)
+
+
 def eigen_sweep(system: PyTree, speeds: Float[Array, " n_speeds"]) -> Sweep:
     """Eigenvalues of ``system.state_matrix(U)`` for every U, vmapped, then tracked."""
     speeds = jnp.asarray(speeds, float)
-    eigs = jax.vmap(lambda U: _eigvals(system, U))(speeds)
-    return Sweep(speeds=speeds, eigenvalues=track_modes(eigs))
+    return Sweep(speeds=speeds, eigenvalues=track_modes(_eigvals_over(system, speeds)))
 
 
 # ----------------------------------------------------------------------------------------
@@ -362,7 +372,10 @@ def flutter_point(cfg, control: str = "none", *, speed_min=None, speed_max=None)
 def flutter(cfg, control: str = "none", *, speed_min=None, speed_max=None) -> FlutterReport:
     """Flutter and divergence speeds of a configuration, as plain numbers."""
     lo, hi = _search_range(cfg, speed_min, speed_max)
-    cp = flutter_point(cfg, control, speed_min=lo, speed_max=hi)
+    _prepare(cfg, control)
+    cp = _critical_point_of(
+        as_arrays(cfg), control, jnp.asarray(lo, float), jnp.asarray(hi, float)
+    )
     f_status = FlutterStatus(int(cp.flutter_status))
     d_status = FlutterStatus(int(cp.divergence_status))
     if FlutterStatus.NON_FINITE in (f_status, d_status):
@@ -467,9 +480,7 @@ def _system_of(cfg, control: str):
     return make_system(cfg, control)
 
 
-@eqx.filter_jit
-def _eigs_of(system, speeds):
-    return jax.vmap(lambda U: _eigvals(system, U))(speeds)
+_eigs_of = eqx.filter_jit(_eigvals_over)
 
 
 _track_jit = jax.jit(track_modes)

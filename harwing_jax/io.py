@@ -11,10 +11,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write_text", "write_json", "write_npz", "write_run", "jsonable"]
+__all__ = ["write_atomic", "write_text", "write_json", "write_npz", "write_run", "jsonable"]
 
 
-def _atomic(path: pathlib.Path, write) -> pathlib.Path:
+def write_atomic(path, write) -> pathlib.Path:
+    """Call ``write(binary_file)`` on a temporary file beside ``path``, then rename it."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -34,7 +35,7 @@ def _atomic(path: pathlib.Path, write) -> pathlib.Path:
 
 
 def write_text(path, text: str) -> pathlib.Path:
-    return _atomic(path, lambda f: f.write(text.encode()))
+    return write_atomic(path, lambda f: f.write(text.encode()))
 
 
 def jsonable(value: Any) -> Any:
@@ -60,7 +61,9 @@ def write_json(path, obj: Any) -> pathlib.Path:
 
 
 def write_npz(path, **arrays) -> pathlib.Path:
-    return _atomic(path, lambda f: np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()}))
+    return write_atomic(
+        path, lambda f: np.savez(f, **{k: np.asarray(v) for k, v in arrays.items()})
+    )
 
 
 def write_run(out, cfg, result: dict, **arrays) -> None:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import pathlib
-import uuid
 
 import matplotlib
 
@@ -31,6 +30,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from numpy.typing import ArrayLike  # noqa: E402
 
 from .flutter import OSCILLATORY_TOL  # noqa: E402
+from .io import write_atomic  # noqa: E402
 
 __all__ = [
     "real_part_figure",
@@ -269,21 +269,6 @@ def vf_figure(
     return fig
 
 
-def _save_atomic(fig: Figure, path: pathlib.Path, dpi: int) -> None:
-    """Write to a temporary file beside ``path`` and rename, so readers never see half a PNG.
-
-    A unique name opened with "x" rather than mkstemp, so the file gets the umask's mode.
-    """
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "xb") as f:
-            fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def save_sweep_figures(
     out_dir: str | os.PathLike,
     speeds: ArrayLike,
@@ -313,7 +298,9 @@ def save_sweep_figures(
     paths = []
     for name, fig in figures.items():
         path = out / f"{prefix}{name}.png"
-        _save_atomic(fig, path, dpi)
+        write_atomic(
+            path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
+        )
         plt.close(fig)
         paths.append(path)
     return paths
