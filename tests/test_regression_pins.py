@@ -1,0 +1,62 @@
+"""Behaviour pins across refactors: every preset's flutter speed, frequency, divergence speed
+and flutter-speed gradient, as the code of the commit named in the data file computed them.
+
+These are this model's own numbers (the published benchmarks are checked elsewhere); they
+exist so that a reshaping of the code that should not change behaviour provably does not.
+"""
+
+import dataclasses
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from harwing_jax import params
+from harwing_jax.config import flat_float_keys, get_value
+from harwing_jax.flutter import flutter, flutter_speed_gradient
+
+PINS = json.loads((pathlib.Path(__file__).parent / "data" / "regression_pins.json").read_text())
+RTOL = 1e-12
+
+
+def _flexible_aileron():
+    c = params.hu_zhou_2007()
+    c = dataclasses.replace(c, model=dataclasses.replace(c.model, n_aileron=2))
+    return dataclasses.replace(c, wing=dataclasses.replace(c.wing, hinge_stiffness=50.0))
+
+
+CONFIGS = {
+    "hu-zhou-2007": params.hu_zhou_2007,
+    "hu-zhou-2007-literal": params.hu_zhou_2007_literal,
+    "goland": params.goland,
+    "typical-section": params.typical_section,
+    "flexible-aileron": _flexible_aileron,
+}
+
+
+def _close(value, pinned, rtol=RTOL, atol=0.0):
+    if pinned is None:
+        return value is None
+    return value is not None and abs(value - pinned) <= rtol * abs(pinned) + atol
+
+
+@pytest.mark.parametrize("case", sorted(PINS["cases"]))
+def test_pinned_flutter_point_and_gradient(case):
+    name, control = case.split("/")
+    pin = PINS["cases"][case]
+    cfg = CONFIGS[name]()
+    rep = flutter(cfg, control)
+    assert rep.found == pin["found"]
+    for key in ("flutter_speed_m_s", "flutter_frequency_hz", "divergence_speed_m_s"):
+        assert _close(getattr(rep, key), pin[key]), (key, getattr(rep, key), pin[key])
+    if not pin["found"]:
+        return
+    _, grad = flutter_speed_gradient(cfg, control)
+    keys = flat_float_keys(cfg)
+    assert sorted(keys) == sorted(pin["gradient"])
+    scale = max(abs(v) for v in pin["gradient"].values())
+    for key in keys:
+        value = float(np.asarray(get_value(grad, key)))
+        # Zero-by-symmetry entries are roundoff: compare them against the largest entry.
+        assert _close(value, pin["gradient"][key], atol=1e-13 * scale), (key, value)
