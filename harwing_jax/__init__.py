@@ -4,25 +4,41 @@ Float64 is required: call ``jax.config.update("jax_enable_x64", True)`` before u
 ``harwing`` command, the tests and the studies do); importing the package does not.
 """
 
-from . import aerodynamics as aerodynamics
-from . import aeroelastic as aeroelastic
+from . import analysis as analysis
+from . import api as api
 from . import config as config
 from . import control as control
-from . import flutter as flutter
+from . import design as design
+from . import devices as devices
+from . import model as model
 from . import params as params
-from . import structure as structure
-from .aeroelastic import Aeroelastic as Aeroelastic
-from .aeroelastic import assemble as assemble
+from . import presets as presets
+from .analysis import CriticalPoint as CriticalPoint
+from .analysis import FlutterStatus as FlutterStatus
+from .analysis import Sweep as Sweep
+from .analysis import critical_point as critical_point
+from .analysis import eigen_sweep as eigen_sweep
+from .api import FlutterReport as FlutterReport
+from .api import calibrate as calibrate
+from .api import flutter as flutter
+from .api import flutter_point as flutter_point
+from .api import flutter_speed_gradient as flutter_speed_gradient
+from .api import sweep as sweep
+from .api import system as system
 from .config import load_config as load_config
+from .config import to_toml as to_toml
 from .config import validate as validate
-from .control import make_system as make_system
-from .flutter import calibrate_stiffness_factor as calibrate_stiffness_factor
-from .flutter import critical_point as critical_point
-from .flutter import eigen_sweep as eigen_sweep
-from .flutter import flutter_point as flutter_point
-from .flutter import flutter_speed_gradient as flutter_speed_gradient
-from .flutter import sweep as sweep
+from .control import AbstractControl as AbstractControl
+from .control import AbstractController as AbstractController
+from .control import ClosedLoop as ClosedLoop
+from .control import Passive as Passive
+from .control import Uncontrolled as Uncontrolled
+from .devices import AbstractHingeDevice as AbstractHingeDevice
+from .devices import ViscousDamper as ViscousDamper
+from .model import Plant as Plant
+from .model import assemble as assemble
 from .params import Config as Config
-from .params import preset as preset
+from .params import Parameters as Parameters
+from .presets import preset as preset
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -2,21 +2,32 @@
 
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key); 3 numerical
 failure. With ``--json`` stdout carries exactly one JSON object; progress goes to stderr.
+
+This is the edge where names become objects: control schemes are looked up by name here,
+and the library's messages, which name configuration keys (``flutter.speed_min``), gain the
+flag that set the key (``--speed-min``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 
 import numpy as np
 
-from .io import write_run
-
 EXIT_INVALID = 2
 EXIT_NUMERICAL = 3
+
+# Keys or argument names in library messages, and the flags that set them.
+FLAGS = {
+    "flutter.speed_min": "--speed-min",
+    "flutter.speed_max": "--speed-max",
+    "devices": "--devices",
+    "target_speed": "--target-flutter-speed",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -24,11 +35,31 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INVALID, f"{self.prog}: {message}\n")
 
 
+class _Once(argparse.Action):
+    """An option that may be given once: a second value would silently replace the first."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if getattr(namespace, self.dest) is not None:
+            parser.error(f"{option_string} given twice; give it once")
+        setattr(namespace, self.dest, values)
+
+
+def _out_dir(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a directory, got an empty string")
+    return text
+
+
 def _common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007") -> None:
     p.add_argument(
         "--preset", default=default_preset, help=f"base preset (default {default_preset})"
     )
-    p.add_argument("--config", metavar="FILE.toml", help="TOML file; may name its base preset")
+    p.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        action=_Once,
+        help="TOML file; may name its base preset (once)",
+    )
     p.add_argument(
         "--set",
         dest="sets",
@@ -38,15 +69,26 @@ def _common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007") ->
         help="override one key (VALUE is TOML), applied last; repeatable",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--out", metavar="DIR", help="write figures, .npz, result.json, config.toml")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=_out_dir,
+        help="write figures, arrays.npz, result.json and the resolved config.toml",
+    )
 
 
 def _range(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--speed-min", type=float, help="lowest searched speed, m/s (preset default)")
-    p.add_argument("--speed-max", type=float, help="highest searched speed, m/s (preset default)")
+    p.add_argument(
+        "--speed-min", type=float, help="lowest searched speed, m/s (flutter.speed_min)"
+    )
+    p.add_argument(
+        "--speed-max", type=float, help="highest searched speed, m/s (flutter.speed_max)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .control import CONTROL_NAMES
+
     parser = _Parser(
         prog="harwing",
         description="Flutter of a high-aspect-ratio wing with aileron and hinge dampers.",
@@ -59,9 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--control",
         default="none",
-        choices=["none", "passive", "clipped", "active"],
+        choices=CONTROL_NAMES,
         help="none, or passive viscous hinge dampers of dampers.viscous_size at "
-        "dampers.positions (clipped and active come with the LQG layer)",
+        "dampers.positions (the others come with the LQG layer)",
     )
     p.add_argument(
         "--gradient",
@@ -78,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="speed grid in m/s (default: the preset's search range, 300 points)",
     )
     p.add_argument("--devices", type=int, default=1, help="shard the sweep over N devices")
-    p.add_argument("--control", default="none", choices=["none", "passive"])
+    p.add_argument("--control", default="none", choices=CONTROL_NAMES)
 
     p = sub.add_parser(
         "calibrate",
@@ -98,9 +140,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load(args):
+    """The validated Config of the command line; --speed-min/--speed-max become
+    flutter.speed_min/speed_max, so config.toml records the range that ran."""
     from .config import load_config
 
-    return load_config(args.preset, args.config, args.sets)
+    sets = list(args.sets)
+    for flag, key in (("speed_min", "flutter.speed_min"), ("speed_max", "flutter.speed_max")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            sets.append(f"{key}={value!r}")
+    return load_config(args.preset, args.config, sets)
 
 
 def _progress(msg: str) -> None:
@@ -114,25 +163,18 @@ def _design(cfg) -> dict:
     }
 
 
-def _with_range(cfg, args):
-    """``--speed-min/--speed-max`` folded into ``cfg.flutter``, so that the config.toml
-    written to --out records the range that actually ran (validated by the library)."""
-    import dataclasses
+def _write(out, cfg, result, **arrays) -> None:
+    from .config import to_toml
+    from .io import write_run
 
-    if args.speed_min is None and args.speed_max is None:
-        return cfg
-    lo = cfg.flutter.speed_min if args.speed_min is None else args.speed_min
-    hi = cfg.flutter.speed_max if args.speed_max is None else args.speed_max
-    return dataclasses.replace(
-        cfg, flutter=dataclasses.replace(cfg.flutter, speed_min=lo, speed_max=hi)
-    )
+    write_run(out, result, to_toml(cfg), **arrays)
 
 
 def cmd_flutter(args) -> dict:
+    from .api import flutter, flutter_speed_gradient
     from .config import flat_float_keys, get_value
-    from .flutter import flutter, flutter_speed_gradient
 
-    cfg = _with_range(_load(args), args)
+    cfg = _load(args)
     rep = flutter(cfg, args.control)
     result = {"preset": cfg.name, **rep.to_dict(), **_design(cfg)}
     if args.gradient:
@@ -144,7 +186,7 @@ def cmd_flutter(args) -> dict:
                 k: float(np.asarray(get_value(grad, k))) for k in flat_float_keys(cfg)
             }
     if args.out:
-        write_run(args.out, cfg, result)
+        _write(args.out, cfg, result)
     return result
 
 
@@ -168,17 +210,14 @@ def _sweep_speeds(args, cfg):
 
 
 def cmd_sweep(args) -> dict:
-    from .control import check_control
-    from .flutter import check_devices, flutter, sweep
+    from .api import flutter, sweep
     from .plots import save_sweep_figures
 
     cfg = _load(args)
     lo, hi, n = _sweep_speeds(args, cfg)
     speeds = np.linspace(lo, hi, n)
-    check_devices(args.devices)
-    check_control(cfg, args.control)
-    _progress(f"sweeping {n} speeds in [{lo:g}, {hi:g}] m/s on {args.devices} device(s)")
     sw = sweep(cfg, speeds, args.control, devices=args.devices)
+    _progress(f"swept {n} speeds in [{lo:g}, {hi:g}] m/s on {args.devices} device(s)")
     rep = flutter(cfg, args.control, speed_min=max(lo, 1e-6), speed_max=hi)
     result = {
         "preset": cfg.name,
@@ -202,7 +241,7 @@ def cmd_sweep(args) -> dict:
             title=cfg.name,
         )
         result["figures"] = [p.name for p in paths]
-        write_run(
+        _write(
             args.out,
             cfg,
             result,
@@ -215,13 +254,12 @@ def cmd_sweep(args) -> dict:
 
 
 def cmd_calibrate(args) -> dict:
-    from .flutter import calibrate_stiffness_factor, check_target_speed
-    from .params import CALIBRATED_STIFFNESS_FACTOR
+    from .api import calibrate
+    from .presets import CALIBRATED_STIFFNESS_FACTOR
 
-    cfg = _with_range(_load(args), args)
-    check_target_speed(args.target_flutter_speed)
-    _progress(f"calibrating {cfg.name} to a flutter speed of {args.target_flutter_speed} m/s")
-    cal = calibrate_stiffness_factor(cfg, args.target_flutter_speed)
+    cfg = _load(args)
+    cal = calibrate(cfg, args.target_flutter_speed)
+    _progress(f"calibrated {cfg.name} to {args.target_flutter_speed} m/s")
     result = {
         "preset": cfg.name,
         "target_flutter_speed_m_s": args.target_flutter_speed,
@@ -234,14 +272,14 @@ def cmd_calibrate(args) -> dict:
         "factor_over_4pi2_mass": cal.factor / (4 * np.pi**2 * cfg.wing.mass),
     }
     if args.out:
-        write_run(args.out, cfg, result)
+        _write(args.out, cfg, result)
     return result
 
 
 def cmd_reproduce(args) -> dict:
     from .reproduce import reproduce
 
-    return reproduce(args, _load(args), progress=_progress)
+    return reproduce(_load(args), args.out, progress=_progress)
 
 
 COMMANDS = {
@@ -252,7 +290,12 @@ COMMANDS = {
 }
 
 
-def _human(result: dict) -> str:
+def _human(command: str, result: dict) -> str:
+    """A result for a person: the reproduction table, or one ``key: value`` per line."""
+    if command == "reproduce":
+        from .reproduce import summary_text
+
+        return summary_text(result)
     lines = []
     for k, v in result.items():
         if isinstance(v, dict):
@@ -261,6 +304,16 @@ def _human(result: dict) -> str:
         else:
             lines.append(f"{k}: {v}")
     return "\n".join(lines)
+
+
+def _with_flags(message: str, args) -> str:
+    """Name the flag beside each key that the user set through one."""
+    for key, flag in FLAGS.items():
+        dest = flag.lstrip("-").replace("-", "_")
+        if getattr(args, dest, None) is None and dest != "devices":
+            continue
+        message = re.sub(rf"(?<![\w.-]){re.escape(key)}(?![\w])", f"{key} ({flag})", message)
+    return message
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -272,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = COMMANDS[args.command](args)
     except ValueError as e:
-        print(f"harwing {args.command}: {e}", file=sys.stderr)
+        print(f"harwing {args.command}: {_with_flags(str(e), args)}", file=sys.stderr)
         return EXIT_INVALID
     except OSError as e:
         where = f" {e.filename}" if getattr(e, "filename", None) else ""
@@ -286,10 +339,11 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_NUMERICAL
     from .io import jsonable
 
+    result = jsonable(result)
     if args.json:
-        print(json.dumps(jsonable(result)))
+        print(json.dumps(result))
     else:
-        print(_human(result))
+        print(_human(args.command, result))
     _progress(f"done in {time.perf_counter() - t0:.1f} s")
     return 0
 

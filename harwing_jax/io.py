@@ -66,13 +66,11 @@ def write_npz(path, **arrays) -> pathlib.Path:
     )
 
 
-def write_run(out, cfg, result: dict, **arrays) -> None:
+def write_run(out, result: dict, config_toml: str, **arrays) -> None:
     """The standard contents of an ``--out`` directory: result.json, the resolved
-    config.toml and, when given, the arrays as arrays.npz."""
-    from .config import to_toml
-
+    configuration as config.toml and, when given, the arrays as arrays.npz."""
     out = pathlib.Path(out)
     write_json(out / "result.json", result)
-    write_text(out / "config.toml", to_toml(cfg))
+    write_text(out / "config.toml", config_toml)
     if arrays:
         write_npz(out / "arrays.npz", **arrays)

@@ -1,17 +1,18 @@
 """Publication-style figures of an eigenvalue sweep (Hu & Zhou 2007, Fig. 3; V-g and V-f).
 
 Every function takes plain arrays, ``speeds`` (n,) in m/s and tracked ``eigenvalues``
-(n, m) in 1/s with column j one branch (:func:`harwing_jax.flutter.eigen_sweep`), so the
+(n, m) in 1/s with column j one branch (:func:`harwing_jax.analysis.eigen_sweep`), so the
 plots need neither JAX nor a system object and can be drawn from saved sweeps.
 
 A branch is *oscillatory* at a speed where |Im| > 1e-9 (1 + |lambda|), the same test as
-:mod:`harwing_jax.flutter`; a branch oscillatory anywhere is a structural mode, one that is
+the flutter analysis; a branch oscillatory anywhere is a structural mode, one that is
 real everywhere is an aerodynamic lag pole. The two members of a conjugate pair share a colour
 and one legend entry, numbered by frequency at the lowest speed.
 
-Figures are :class:`matplotlib.figure.Figure` objects not registered with pyplot, so
-returning them never leaks pyplot state; the Agg backend is selected so that importing
-this module works headless (it switches pyplot's backend if pyplot is already in use).
+Figures are :class:`matplotlib.figure.Figure` objects that pyplot never sees: returning
+them leaks no global state, and drawing them needs no display and sets no backend (a Figure
+renders itself to PNG with Agg). The test of "oscillatory" is shared with the analysis
+(:mod:`harwing_jax.analysis.criteria`), which is plain array code: no JAX is imported here.
 """
 
 from __future__ import annotations
@@ -19,18 +20,14 @@ from __future__ import annotations
 import os
 import pathlib
 
-import matplotlib
+import matplotlib as mpl
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from numpy.typing import ArrayLike  # noqa: E402
-
-from .flutter import OSCILLATORY_TOL  # noqa: E402
-from .io import write_atomic  # noqa: E402
+from .analysis.criteria import is_oscillatory as _oscillatory
+from .io import write_atomic
 
 __all__ = [
     "real_part_figure",
@@ -55,10 +52,6 @@ def _as_arrays(speeds: ArrayLike, eigenvalues: ArrayLike) -> tuple[np.ndarray, n
     return u, lam
 
 
-def _oscillatory(lam: np.ndarray) -> np.ndarray:
-    return np.abs(lam.imag) > OSCILLATORY_TOL * (1.0 + np.abs(lam))
-
-
 def _conjugate_gap(lam: np.ndarray, osc: np.ndarray, j: int, k: int) -> float:
     """How far branch j is from the conjugate of branch k where both oscillate (inf: never)."""
     both = osc[:, j] & osc[:, k]
@@ -78,7 +71,7 @@ def _modes(u: np.ndarray, lam: np.ndarray) -> tuple[dict[int, str], dict[int, st
     start = {j: int(np.argmax(osc[:, j])) for j in branches}
     first = {j: lam[start[j], j] for j in branches}
     uppers = sorted((j for j in branches if first[j].imag > 0), key=lambda j: first[j].imag)
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    cycle = mpl.rcParams["axes.prop_cycle"].by_key()["color"]
     colours = {j: cycle[k % len(cycle)] for k, j in enumerate(uppers)}
     labels = {}
     for k, j in enumerate(uppers):
@@ -301,6 +294,5 @@ def save_sweep_figures(
         write_atomic(
             path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
         )
-        plt.close(fig)
         paths.append(path)
     return paths

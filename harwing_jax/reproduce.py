@@ -1,19 +1,28 @@
 """`harwing reproduce`: the paper's uncontrolled results and the benchmark validations.
 
-Orchestration only: every number comes from the public API (flutter, sweep, calibrate).
+Orchestration only: every number comes from the public API (:mod:`harwing_jax.api`). Each
+stage computes one group of results; :func:`reproduce` runs them in order, builds the
+comparison table and writes the report. The row "Table 1 read literally" is always the
+``hu-zhou-2007-literal`` preset (that is what the row means); the other rows use the
+configuration given.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import pathlib
+from collections.abc import Callable
 
 import numpy as np
 
-from . import params
-from .flutter import calibrate_stiffness_factor, flutter, sweep
+from . import presets
+from .api import FlutterReport, calibrate, flutter, sweep
+from .config import to_toml
 from .io import write_run, write_text
-from .plots import save_sweep_figures
+from .params import Config
+
+__all__ = ["PAPER", "reproduce", "summary_text"]
 
 PAPER = {
     "flutter_speed_m_s": 12.5,
@@ -28,8 +37,18 @@ HODGES_PIERCE_REDUCED_SPEED = 2.18
 """U/(b omega_theta) of Hodges & Pierce's typical section."""
 
 
-def _pct(value, reference):
-    return None if value is None else 100.0 * (value - reference) / reference
+@dataclasses.dataclass(frozen=True)
+class Row:
+    quantity: str
+    reference: float
+    value: float | None
+    reason: str
+
+    @property
+    def difference_percent(self) -> float | None:
+        if self.value is None:
+            return None
+        return 100.0 * (self.value - self.reference) / self.reference
 
 
 def _fmt(v, digits=4):
@@ -38,43 +57,135 @@ def _fmt(v, digits=4):
     return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.6g}"
 
 
-def _sweep_range(rep) -> tuple[float, float]:
+def _sweep_range(rep: FlutterReport) -> tuple[float, float]:
     # The paper's Fig. 3 spans about 2.4 flutter speeds (0-30 m/s around 12.5 m/s).
     hi = 2.4 * rep.flutter_speed_m_s if rep.found else rep.speed_max
     return rep.speed_min, min(hi, rep.speed_max)
 
 
-def _paper_pair(cfg):
-    """(literal, calibrated) versions of ``cfg``: the user's overrides carry over to both."""
-    F = params.CALIBRATED_STIFFNESS_FACTOR
-    if cfg.name == "hu-zhou-2007":
-        literal = params.scale_stiffness(cfg, 1.0 / F)
-        search = params.hu_zhou_2007_literal().flutter
-        return dataclasses.replace(literal, flutter=search, name="hu-zhou-2007-literal"), cfg
-    if cfg.name == "hu-zhou-2007-literal":
-        calibrated = params.scale_stiffness(cfg, F)
-        search = params.hu_zhou_2007().flutter
-        return cfg, dataclasses.replace(calibrated, flutter=search, name="hu-zhou-2007")
-    raise ValueError(
-        f"--preset = {cfg.name!r} is invalid for reproduce: it reproduces Hu & Zhou (2007); "
-        "allowed: hu-zhou-2007, hu-zhou-2007-literal (Goland and the typical section are "
-        "checked alongside)"
+def _reduced_frequency(rep: FlutterReport, semichord: float) -> float | None:
+    if not rep.found:
+        return None
+    return 2 * math.pi * rep.flutter_frequency_hz * semichord / rep.flutter_speed_m_s
+
+
+def _stage_paper(cfg: Config, literal: Config):
+    """Uncontrolled flutter of the configuration and of Table 1 read literally: the two
+    reports, the results and the table rows."""
+    main, lit = flutter(cfg), flutter(literal)
+    cal = calibrate(literal, PAPER["flutter_speed_m_s"])
+    paper_k = 2 * math.pi * PAPER["flutter_frequency_hz"] * 0.5 / PAPER["flutter_speed_m_s"]
+    on_target = main.found and abs(main.flutter_speed_m_s - PAPER["flutter_speed_m_s"]) < 1e-6
+    F = presets.CALIBRATED_STIFFNESS_FACTOR
+    rows = [
+        Row(
+            "Uncontrolled flutter speed, Table 1 read literally (m/s)",
+            PAPER["flutter_speed_m_s"],
+            lit.flutter_speed_m_s,
+            "Table 1's stiffnesses are about 2000 times too small for 12.5 m/s "
+            "(see the README); the mechanism is the paper's",
+        ),
+        Row(
+            "Uncontrolled flutter frequency, Table 1 read literally (Hz)",
+            PAPER["flutter_frequency_hz"],
+            lit.flutter_frequency_hz,
+            f"same cause; reduced frequency k = "
+            f"{_fmt(_reduced_frequency(lit, literal.wing.semichord), 3)} vs the paper's "
+            f"{paper_k:.3f}",
+        ),
+        Row(
+            f"Uncontrolled flutter speed, {cfg.name} (m/s)",
+            PAPER["flutter_speed_m_s"],
+            main.flutter_speed_m_s,
+            f"stiffnesses times the calibrated F = {F:.6g}: matches by construction"
+            if on_target
+            else f"this configuration is not the calibrated wing (the literal wing "
+            f"recalibrates to F = {cal.factor:.6g})",
+        ),
+        Row(
+            f"Uncontrolled flutter frequency, {cfg.name} (Hz)",
+            PAPER["flutter_frequency_hz"],
+            main.flutter_frequency_hz,
+            "a prediction after calibration; sensitive to the density, which the paper "
+            "does not give",
+        ),
+    ]
+    results = {
+        "uncontrolled": main.to_dict(),
+        "literal": lit.to_dict(),
+        "calibration": {
+            "stiffness_factor": cal.factor,
+            "initial_factor": cal.initial_factor,
+            "newton_steps": cal.newton_steps,
+            "flutter_speed_m_s": cal.flutter_speed_m_s,
+            "flutter_frequency_hz": cal.flutter_frequency_hz,
+            "stored_factor": F,
+            "factor_over_4pi2_mass": cal.factor / (4 * math.pi**2 * literal.wing.mass),
+        },
+    }
+    return (main, lit), results, rows
+
+
+def _stage_benchmarks() -> tuple[dict, list[Row]]:
+    """The Goland wing and Hodges & Pierce's typical section."""
+    gol = flutter(presets.goland())
+    section = presets.typical_section()
+    sec = flutter(section)
+    w = section.wing
+    reduced = sec.flutter_speed_m_s / (
+        w.semichord * math.sqrt(w.torsion_stiffness / w.inertia_pitch)
     )
+    gol_omega = (
+        None if gol.flutter_frequency_hz is None else 2 * math.pi * gol.flutter_frequency_hz
+    )
+    rows = [
+        Row(
+            "Goland wing flutter speed (m/s)",
+            GOLAND["flutter_speed_m_s"],
+            gol.flutter_speed_m_s,
+            "strip theory with Jones lag states vs Goland's exact-mode analysis",
+        ),
+        Row(
+            "Goland wing flutter frequency (rad/s)",
+            GOLAND["flutter_frequency_rad_s"],
+            gol_omega,
+            "as above",
+        ),
+        Row(
+            "Typical section U/(b omega_theta) (Hodges & Pierce)",
+            HODGES_PIERCE_REDUCED_SPEED,
+            reduced,
+            "Jones' approximation of C(k) vs Theodorsen's exact function",
+        ),
+    ]
+    return {
+        "goland": gol.to_dict(),
+        "typical_section": {**sec.to_dict(), "reduced_flutter_speed": reduced},
+    }, rows
 
 
-def reproduce(args, cfg, progress=lambda msg: None) -> dict:
-    out = pathlib.Path(args.out)
-    literal, cfg = _paper_pair(cfg)
+def _stage_pending() -> list[Row]:
+    return [
+        Row(
+            "Clipped-optimal MR flutter speed (m/s)",
+            PAPER["clipped_flutter_speed_m_s"],
+            None,
+            "pending: arrives with the control and time-domain layer",
+        ),
+        Row(
+            "Passive viscous flutter speed, Eq. 26 size (m/s)",
+            PAPER["passive_flutter_speed_m_s"],
+            None,
+            "pending: the Eq. 26 damper-size fit arrives with the LQR design",
+        ),
+    ]
 
-    progress("Table 1 read literally")
-    lit = flutter(literal)
 
-    progress("calibrating the stiffness factor F to 12.5 m/s")
-    cal = calibrate_stiffness_factor(literal, PAPER["flutter_speed_m_s"])
+def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path):
+    """Fig. 3 (real parts, root locus, V-g, V-f) for the configuration and the literal wing."""
+    from .plots import save_sweep_figures
 
-    progress(f"uncontrolled flutter of {cfg.name}")
-    main = flutter(cfg)
-    progress("eigenvalue sweeps for Fig. 3")
+    main, lit = reports
     sw = sweep(cfg, np.linspace(*_sweep_range(main), 300))
     figs = save_sweep_figures(
         out / "fig3",
@@ -92,147 +203,94 @@ def reproduce(args, cfg, progress=lambda msg: None) -> dict:
         flutter_speed=lit.flutter_speed_m_s,
         title="Table 1 read literally",
     )
-    on_target = main.found and abs(main.flutter_speed_m_s - PAPER["flutter_speed_m_s"]) < 1e-6
-    lit_k = (
-        2 * np.pi * lit.flutter_frequency_hz * literal.wing.semichord / lit.flutter_speed_m_s
-        if lit.found
-        else None
-    )
-    paper_k = (
-        2
-        * np.pi
-        * PAPER["flutter_frequency_hz"]
-        * literal.wing.semichord
-        / PAPER["flutter_speed_m_s"]
-    )
+    return figs, {"speeds": np.asarray(sw.speeds), "eigenvalues": np.asarray(sw.eigenvalues)}
 
-    progress("Goland wing and Hodges & Pierce typical section")
-    gol = flutter(params.goland())
-    sec = flutter(params.typical_section())
-    sec_w = params.typical_section().wing
-    omega_theta = np.sqrt(sec_w.torsion_stiffness / sec_w.inertia_pitch)
-    sec_reduced = sec.flutter_speed_m_s / (sec_w.semichord * omega_theta)
-    gol_omega = None if gol.flutter_frequency_hz is None else 2 * np.pi * gol.flutter_frequency_hz
 
-    rows = [
-        (
-            "Uncontrolled flutter speed, Table 1 read literally (m/s)",
-            PAPER["flutter_speed_m_s"],
-            lit.flutter_speed_m_s,
-            "Table 1's stiffnesses are about 2000 times too small for 12.5 m/s "
-            "(see the README); the mechanism is the paper's",
-        ),
-        (
-            "Uncontrolled flutter frequency, Table 1 read literally (Hz)",
-            PAPER["flutter_frequency_hz"],
-            lit.flutter_frequency_hz,
-            f"same cause; reduced frequency k = {_fmt(lit_k, 3)} vs the paper's {paper_k:.3f}",
-        ),
-        (
-            f"Uncontrolled flutter speed, {cfg.name} (m/s)",
-            PAPER["flutter_speed_m_s"],
-            main.flutter_speed_m_s,
-            f"stiffnesses times the calibrated F = {params.CALIBRATED_STIFFNESS_FACTOR:.6g}: "
-            "matches by construction"
-            if on_target
-            else f"stiffnesses times the stored F = {params.CALIBRATED_STIFFNESS_FACTOR:.6g}, "
-            f"but this configuration's overrides move the flutter point (recalibrated: "
-            f"F = {cal.factor:.6g})",
-        ),
-        (
-            f"Uncontrolled flutter frequency, {cfg.name} (Hz)",
-            PAPER["flutter_frequency_hz"],
-            main.flutter_frequency_hz,
-            "a prediction after calibration; sensitive to the density, which the paper "
-            "does not give",
-        ),
-        (
-            "Goland wing flutter speed (m/s)",
-            GOLAND["flutter_speed_m_s"],
-            gol.flutter_speed_m_s,
-            "strip theory with Jones lag states vs Goland's exact-mode analysis",
-        ),
-        (
-            "Goland wing flutter frequency (rad/s)",
-            GOLAND["flutter_frequency_rad_s"],
-            gol_omega,
-            "as above",
-        ),
-        (
-            "Typical section U/(b omega_theta) (Hodges & Pierce)",
-            HODGES_PIERCE_REDUCED_SPEED,
-            sec_reduced,
-            "Jones' approximation of C(k) vs Theodorsen's exact function",
-        ),
-        (
-            "Clipped-optimal MR flutter speed (m/s)",
-            PAPER["clipped_flutter_speed_m_s"],
-            None,
-            "pending: arrives with the control and time-domain layer",
-        ),
-        (
-            "Passive viscous flutter speed, Eq. 26 size (m/s)",
-            PAPER["passive_flutter_speed_m_s"],
-            None,
-            "pending: the Eq. 26 damper-size fit arrives with the LQR design",
-        ),
-    ]
-    table = [
+def _table(rows: list[Row]) -> list[str]:
+    lines = [
         "| quantity | paper / benchmark | this code | difference | reason |",
         "|---|---|---|---|---|",
     ]
-    for name, ref, val, why in rows:
-        d = _pct(val, ref)
+    for r in rows:
+        d = r.difference_percent
         diff = "n/a" if d is None else f"{d:+.2f} %"
-        table.append(f"| {name} | {_fmt(ref)} | {_fmt(val, 6)} | {diff} | {why} |")
-    report = "\n".join(
-        [
-            "# harwing reproduce",
-            "",
-            f"Configuration: `{cfg.name}` (resolved in `config.toml`).",
-            "",
-            *table,
-            "",
-            f"Calibrated stiffness factor F = {cal.factor:.10g} "
-            f"({cal.newton_steps} Newton step(s) from {cal.initial_factor:.10g}); "
-            f"F / ((2 pi)^2 m) = {cal.factor / (4 * np.pi**2 * literal.wing.mass):.5f}.",
-            "",
-            "Figures: " + ", ".join(str(p.relative_to(out)) for p in figs),
-            "",
-        ]
-    )
-    write_text(out / "report.md", report)
+        lines.append(
+            f"| {r.quantity} | {_fmt(r.reference)} | {_fmt(r.value, 6)} | {diff} | {r.reason} |"
+        )
+    return lines
+
+
+def reproduce(
+    cfg: Config, out: str | pathlib.Path, progress: Callable[[str], None] = lambda msg: None
+) -> dict:
+    """Run every stage, write ``report.md``, ``result.json``, ``config.toml``,
+    ``arrays.npz`` and the figures into ``out``, and return the results."""
+    out = pathlib.Path(out)
+    literal = presets.hu_zhou_2007_literal()
+    progress(f"uncontrolled flutter of {cfg.name}, Table 1 read literally, calibration")
+    reports, results, rows = _stage_paper(cfg, literal)
+    progress("Goland wing and Hodges & Pierce typical section")
+    bench, bench_rows = _stage_benchmarks()
+    results.update(bench)
+    rows += bench_rows + _stage_pending()
+    progress("eigenvalue sweeps for Fig. 3")
+    figs, arrays = _stage_figures(cfg, literal, reports, out)
+    cal = results["calibration"]
+    report = [
+        "# harwing reproduce",
+        "",
+        f"Configuration: `{cfg.name}` (resolved in `config.toml`).",
+        "",
+        *_table(rows),
+        "",
+        f"Calibrated stiffness factor F = {cal['stiffness_factor']:.10g} "
+        f"({cal['newton_steps']} Newton step(s) from {cal['initial_factor']:.10g}); "
+        f"F / ((2 pi)^2 m) = {cal['factor_over_4pi2_mass']:.5f}.",
+        "",
+        "Figures: " + ", ".join(str(p.relative_to(out)) for p in figs),
+        "",
+    ]
+    write_text(out / "report.md", "\n".join(report))
     result = {
         "preset": cfg.name,
-        "uncontrolled": main.to_dict(),
-        "literal": lit.to_dict(),
-        "calibration": {
-            "stiffness_factor": cal.factor,
-            "flutter_speed_m_s": cal.flutter_speed_m_s,
-            "flutter_frequency_hz": cal.flutter_frequency_hz,
-            "stored_factor": params.CALIBRATED_STIFFNESS_FACTOR,
-        },
-        "goland": gol.to_dict(),
-        "typical_section": {**sec.to_dict(), "reduced_flutter_speed": sec_reduced},
+        **results,
         "table": [
             {
-                "quantity": n,
-                "reference": r,
-                "value": v,
-                "difference_percent": _pct(v, r),
-                "reason": w,
+                "quantity": r.quantity,
+                "reference": r.reference,
+                "value": r.value,
+                "difference_percent": r.difference_percent,
+                "reason": r.reason,
             }
-            for n, r, v, w in rows
+            for r in rows
         ],
         "report": "report.md",
         "figures": [str(p.relative_to(out)) for p in figs],
     }
-    write_run(
-        out,
-        cfg,
-        result,
-        speeds=np.asarray(sw.speeds),
-        eigenvalues=np.asarray(sw.eigenvalues),
-    )
-    progress(f"wrote {out}/report.md")
+    write_run(out, result, to_toml(cfg), **arrays)
+    progress(f"wrote {out / 'report.md'}")
     return result
+
+
+def summary_text(result: dict) -> str:
+    """The comparison table of a :func:`reproduce` result as aligned plain text."""
+    head = ("quantity", "paper", "this code", "difference")
+    body = [
+        (
+            row["quantity"],
+            _fmt(row["reference"]),
+            _fmt(row["value"], 6),
+            "n/a" if row["difference_percent"] is None else f"{row['difference_percent']:+.2f} %",
+        )
+        for row in result["table"]
+    ]
+    widths = [max(len(r[i]) for r in (head, *body)) for i in range(4)]
+
+    def line(r):
+        return "  ".join(
+            c.ljust(w) if i == 0 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        )
+
+    rule = "  ".join("-" * w for w in widths)
+    return "\n".join([line(head), rule, *map(line, body), "", f"report: {result['report']}"])

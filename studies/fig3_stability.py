@@ -12,17 +12,17 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from harwing_jax import flutter, params  # noqa: E402
+from harwing_jax import api, presets  # noqa: E402
 from harwing_jax.plots import save_sweep_figures  # noqa: E402
 
 
 def main(out="studies/out/fig3"):
     for cfg, speeds in (
-        (params.hu_zhou_2007(), np.linspace(0.5, 30.0, 300)),
-        (params.hu_zhou_2007_literal(), np.linspace(0.01, 1.0, 300)),
+        (presets.hu_zhou_2007(), np.linspace(0.5, 30.0, 300)),
+        (presets.hu_zhou_2007_literal(), np.linspace(0.01, 1.0, 300)),
     ):
-        rep = flutter.flutter(cfg)
-        sw = flutter.sweep(cfg, speeds)
+        rep = api.flutter(cfg)
+        sw = api.sweep(cfg, speeds)
         paths = save_sweep_figures(
             f"{out}/{cfg.name}",
             np.asarray(sw.speeds),

@@ -11,13 +11,13 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from harwing_jax import flutter, params  # noqa: E402
+from harwing_jax import api, presets  # noqa: E402
 
 PUBLISHED = (137.2, 70.7)  # m/s, rad/s (Goland 1945)
 
 
 def main():
-    base = params.goland()
+    base = presets.goland()
     print(
         "| n_bending | n_torsion | n_strips | U_F (m/s) | vs 137.2 | omega_F (rad/s) | vs 70.7 |"
     )
@@ -26,7 +26,7 @@ def main():
         cfg = dataclasses.replace(
             base, model=dataclasses.replace(base.model, n_bending=nh, n_torsion=na, n_strips=ns)
         )
-        rep = flutter.flutter(cfg)
+        rep = api.flutter(cfg)
         w = 2 * np.pi * rep.flutter_frequency_hz
         print(
             f"| {nh} | {na} | {ns} | {rep.flutter_speed_m_s:.3f} | "

@@ -12,16 +12,16 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from harwing_jax import flutter, params  # noqa: E402
+from harwing_jax import api, params, presets  # noqa: E402
 
 
 def main():
-    literal = params.hu_zhou_2007_literal()
+    literal = presets.hu_zhou_2007_literal()
     print("| density (kg/m^3) | F | f_F (Hz) | vs 0.753 Hz |")
     print("|---|---|---|---|")
     for rho in (1.0, 1.1, 1.15, 1.2, 1.225, 1.3):
         cfg = dataclasses.replace(literal, air=params.Air(density=rho))
-        cal = flutter.calibrate_stiffness_factor(cfg, 12.5)
+        cal = api.calibrate(cfg, 12.5)
         f = cal.flutter_frequency_hz
         print(f"| {rho} | {cal.factor:.2f} | {f:.4f} | {100 * (f / 0.753 - 1):+.2f} % |")
 

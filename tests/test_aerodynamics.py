@@ -23,8 +23,9 @@ import pytest
 from scipy import integrate
 from scipy.special import hankel2
 
-from harwing_jax import aerodynamics, params
-from harwing_jax.aerodynamics import (
+from harwing_jax import presets
+from harwing_jax.model import aerodynamics
+from harwing_jax.model.aerodynamics import (
     JONES_POLES,
     JONES_WEIGHTS,
     jones_lift_deficiency,
@@ -148,7 +149,7 @@ def thin_airfoil_loads(a, c, alpha, beta, b, rho, U, circulation_factor=1.0):
 
 @pytest.fixture(scope="module")
 def wing():
-    return params.hu_zhou_2007().wing
+    return presets.hu_zhou_2007().wing
 
 
 def geometry(wing, a, c):

@@ -17,24 +17,39 @@ import pytest
 import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 
-from harwing_jax import aeroelastic, control, flutter, params
-from harwing_jax.structure import mode_shapes
+from harwing_jax import api, params, presets
+from harwing_jax.control import closed_loop, control_named
+from harwing_jax.model import aeroelastic
+from harwing_jax.model.structure import mode_shapes, structural_model
+
+from helpers import as_arrays, with_dampers, with_model, with_wing
 
 jax.config.update("jax_enable_x64", True)
 
 PI = np.pi
 
 _assemble = eqx.filter_jit(aeroelastic.assemble)
-_make_system = eqx.filter_jit(control.make_system)
+_closed_loop = eqx.filter_jit(closed_loop)
+_parts = eqx.filter_jit(
+    lambda p: (
+        structural_model(p.wing, p.model),
+        aeroelastic.generalized_aero(p.wing, p.air, p.model),
+    )
+)
 
 
 def assemble(cfg):
     """aeroelastic.assemble, jitted once per discretisation (float leaves traced)."""
-    return _assemble(params.as_arrays(cfg))
+    return _assemble(as_arrays(cfg.parameters))
+
+
+def parts(cfg):
+    """The structural model and the generalized aerodynamics that assemble() combines."""
+    return _parts(as_arrays(cfg.parameters))
 
 
 def make_system(cfg, mode):
-    return _make_system(params.as_arrays(cfg), mode)
+    return _closed_loop(as_arrays(cfg.parameters), control_named(mode))
 
 
 @eqx.filter_jit
@@ -44,21 +59,6 @@ def _state_matrix(system, U):
 
 def state_matrix(system, U):
     return np.asarray(_state_matrix(system, jnp.asarray(U, float)))
-
-
-def with_wing(cfg, **changes):
-    return dataclasses.replace(cfg, wing=dataclasses.replace(cfg.wing, **changes))
-
-
-def with_model(cfg, **changes):
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **changes))
-
-
-def with_dampers(cfg, positions, sizes):
-    d = dataclasses.replace(
-        cfg.dampers, positions=np.asarray(positions, float), viscous_size=np.asarray(sizes, float)
-    )
-    return dataclasses.replace(cfg, dampers=d)
 
 
 def match(computed, reference):
@@ -159,20 +159,20 @@ def reference_state_matrix(cfg, struct, U):
 
 @pytest.fixture(scope="module")
 def paper():
-    cfg = params.hu_zhou_2007()
+    cfg = presets.hu_zhou_2007()
     return cfg, assemble(cfg)
 
 
 @pytest.fixture(scope="module")
 def hinged():
     """The paper's wing with a hinge spring, so that no structural frequency is zero."""
-    cfg = with_wing(params.hu_zhou_2007(), hinge_stiffness=100.0)
+    cfg = with_wing(presets.hu_zhou_2007(), hinge_stiffness=100.0)
     return cfg, assemble(cfg)
 
 
 @pytest.fixture(scope="module")
 def flexible_aileron():
-    cfg = with_model(params.hu_zhou_2007(), n_aileron=3, n_strips=6)
+    cfg = with_model(presets.hu_zhou_2007(), n_aileron=3, n_strips=6)
     cfg = with_dampers(cfg, [cfg.wing.semispan / 3, 0.8 * cfg.wing.semispan], [5.0, 8.0])
     return cfg, assemble(cfg)
 
@@ -189,7 +189,7 @@ def test_state_dimension(paper, flexible_aileron):
     cfg, plant = flexible_aileron
     assert plant.n_states == 2 * (2 + 1 + 3) + 2 * 6
     assert state_matrix(plant, 10.0).shape == (24, 24)
-    assert plant.input_matrix().shape == (24, 2)
+    assert plant.inputs.shape == (24, 2)
 
 
 # ------------------------------------------------------------------ limits
@@ -201,10 +201,9 @@ def test_zero_speed_limit(hinged):
     U = 1e-6
     b, Na = cfg.wing.semichord, cfg.model.n_strips
     ev = np.linalg.eigvals(state_matrix(plant, U))
-    M = np.asarray(plant.mass)
-    ref_struct = quadratic_eigs(
-        M, np.asarray(plant.structure.damping), np.asarray(plant.structure.stiffness)
-    )
+    struct, aero = parts(cfg)
+    M = np.asarray(struct.mass + aero.mass)
+    ref_struct = quadratic_eigs(M, np.asarray(struct.damping), np.asarray(struct.stiffness))
     assert np.all(np.abs(ref_struct) > 1.0)  # no rigid mode with the hinge spring
     ref_lag = np.concatenate([np.full(Na, -0.0455 * U / b), np.full(Na, -0.3 * U / b)])
     assert ev.shape == (ref_struct.size + ref_lag.size,)
@@ -214,7 +213,7 @@ def test_zero_speed_limit(hinged):
     assert struct.size == ref_struct.size and lag.size == ref_lag.size
     r, got = match(struct, ref_struct)
     # First-order shift of the structural roots by the aero damping: |d lambda| <= U |M^-1 Ca|.
-    shift = U * np.linalg.norm(np.linalg.solve(M, np.asarray(plant.aero_damping)), 2)
+    shift = U * np.linalg.norm(np.linalg.solve(M, np.asarray(aero.damping)), 2)
     np.testing.assert_allclose(got, r, rtol=1e-10, atol=shift)
     # Lag poles: real, negative, at the Jones poles. Their coupling to the structure is
     # O(U^2) against O(1) structural gaps, so they sit there to ~U of their own size.
@@ -230,13 +229,16 @@ def test_vacuum_limit(hinged, which):
     if which == "hinged":
         cfg, U = hinged[0], 10.0
     else:
-        cfg, U = params.goland(), 100.0
+        cfg, U = presets.goland(), 100.0
     cfg = dataclasses.replace(cfg, air=params.Air(density=1e-9))
     plant = assemble(cfg)
     b, Na = cfg.wing.semichord, cfg.model.n_strips
-    Ms = np.asarray(plant.structure.mass)
-    Ks = np.asarray(plant.structure.stiffness)
-    Cs = np.asarray(plant.structure.damping)
+    struct, _ = parts(cfg)
+    Ms = np.asarray(struct.mass)
+    Ks = np.asarray(struct.stiffness)
+    Cs = np.asarray(struct.damping)
+    np.testing.assert_array_equal(np.asarray(plant.structural_mass), Ms)
+    np.testing.assert_array_equal(np.asarray(plant.structural_stiffness), Ks)
     w2, Phi = scipy.linalg.eigh(Ks, Ms)
     omega = np.sqrt(w2)
     xi = np.diag(Phi.T @ Cs @ Phi) / (2 * omega)
@@ -261,9 +263,9 @@ def test_vacuum_limit(hinged, which):
 @pytest.mark.parametrize(
     "cfg",
     [
-        with_model(params.hu_zhou_2007(), n_strips=4),
+        with_model(presets.hu_zhou_2007(), n_strips=4),
         with_wing(
-            with_model(params.hu_zhou_2007(), n_strips=3, n_bending=3, n_aileron=2),
+            with_model(presets.hu_zhou_2007(), n_strips=3, n_bending=3, n_aileron=2),
             elastic_axis=-0.1,
             hinge=0.5,
             hinge_stiffness=40.0,
@@ -275,7 +277,7 @@ def test_state_matrix_against_strip_loops(cfg):
     plant = assemble(cfg)
     for U in (10.0, 3.7):
         A = state_matrix(plant, U)
-        A_ref = reference_state_matrix(cfg, plant.structure, U)
+        A_ref = reference_state_matrix(cfg, parts(cfg)[0], U)
         n = plant.n_dof
         # Compare block row by block row, each relative to its own scale.
         for rows in (slice(0, n), slice(n, 2 * n), slice(2 * n, None)):
@@ -290,8 +292,9 @@ def test_state_matrix_against_strip_loops(cfg):
 def test_input_matrix_is_hinge_moment(flexible_aileron):
     cfg, plant = flexible_aileron
     n, nb, span = plant.n_dof, cfg.model.n_aileron, cfg.wing.semispan
-    B = np.asarray(plant.input_matrix())
-    M = np.asarray(plant.mass)
+    B = np.asarray(plant.inputs)
+    struct, aero = parts(cfg)
+    M = np.asarray(struct.mass + aero.mass)
     for j, yD in enumerate(cfg.dampers.positions):
         gen = np.zeros(n)
         gen[n - nb :] = psi(yD, nb, span)  # A(y_D)^T e3
@@ -309,7 +312,7 @@ def test_rigid_aileron_dampers_are_indistinguishable(paper):
     cfg, _ = paper
     cfg = with_dampers(cfg, [0.0, 0.37, cfg.wing.semispan / 3, cfg.wing.semispan], [1.0] * 4)
     plant = assemble(cfg)
-    B = np.asarray(plant.input_matrix())
+    B = np.asarray(plant.inputs)
     for j in range(1, B.shape[1]):
         np.testing.assert_array_equal(B[:, j], B[:, 0])
     np.testing.assert_array_equal(np.asarray(plant.damper_shapes)[:, -1], 1.0)
@@ -330,8 +333,9 @@ def test_passive_closed_loop_adds_hinge_damping(flexible_aileron):
         g = np.zeros(n)
         g[n - nb :] = psi(yD, nb, span)
         C_add += CD * np.outer(g, g)
-    M = np.asarray(plant.mass)
-    C = np.asarray(plant.structure.damping) + U * np.asarray(plant.aero_damping)
+    struct, aero = parts(cfg)
+    M = np.asarray(struct.mass + aero.mass)
+    C = np.asarray(struct.damping) + U * np.asarray(aero.damping)
     qdd_qd = -np.linalg.solve(M, C + C_add)
     scale = np.abs(A_ol[n : 2 * n]).max()
     np.testing.assert_allclose(A_cl[n : 2 * n, n : 2 * n], qdd_qd, rtol=0, atol=1e-12 * scale)
@@ -347,9 +351,9 @@ def test_passive_closed_loop_adds_hinge_damping(flexible_aileron):
 def test_flutter_scales_with_sqrt_stiffness():
     """No time scale but sqrt(K/M) and b/U: stiffness x F gives speed and frequency
     x sqrt(F) exactly (modal damping ratios are fixed, lag poles scale with U)."""
-    cfg = params.hu_zhou_2007()
-    r1 = flutter.flutter(cfg)
-    r4 = flutter.flutter(params.scale_stiffness(cfg, 4.0))
+    cfg = presets.hu_zhou_2007()
+    r1 = api.flutter(cfg)
+    r4 = api.flutter(params.scale_stiffness(cfg, 4.0))
     assert r1.found and r4.found
     assert cfg.flutter.speed_min < 2 * r1.flutter_speed_m_s < cfg.flutter.speed_max
     np.testing.assert_allclose(r4.flutter_speed_m_s, 2 * r1.flutter_speed_m_s, rtol=1e-7)

@@ -18,7 +18,7 @@ import sys
 import numpy as np
 import pytest
 
-from harwing_jax import cli, params
+from harwing_jax import cli, presets
 from harwing_jax.config import flat_float_keys, get_value, load_config, to_toml
 
 FLUTTER_KEYS = {
@@ -307,7 +307,7 @@ def test_calibrate_default():
     r = harwing_ok("calibrate", "--json")
     assert r["preset"] == "hu-zhou-2007-literal"
     assert r["target_flutter_speed_m_s"] == 12.5
-    assert r["stiffness_factor"] == pytest.approx(params.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
+    assert r["stiffness_factor"] == pytest.approx(presets.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
     assert r["flutter_speed_m_s"] == pytest.approx(12.5, rel=1e-9)
     assert r["flutter_frequency_hz"] > 0
 
@@ -346,8 +346,8 @@ def test_reproduce_json(reproduce_run):
     assert abs(r["uncontrolled"]["flutter_speed_m_s"] - 12.5) < 1e-6
     assert r["uncontrolled"]["flutter_frequency_hz"] > 0
     cal = r["calibration"]
-    assert cal["stiffness_factor"] == pytest.approx(params.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
-    assert cal["stored_factor"] == params.CALIBRATED_STIFFNESS_FACTOR
+    assert cal["stiffness_factor"] == pytest.approx(presets.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
+    assert cal["stored_factor"] == presets.CALIBRATED_STIFFNESS_FACTOR
     assert cal["flutter_speed_m_s"] == pytest.approx(12.5, rel=1e-9)
     assert r["goland"]["flutter_speed_m_s"] == pytest.approx(137.2, rel=0.015)
     assert r["typical_section"]["reduced_flutter_speed"] == pytest.approx(2.18, rel=0.02)
@@ -503,3 +503,31 @@ def test_unwritable_out_is_invalid_input(tmp_path):
     run = harwing("flutter", "--out", str(blocker / "sub"), "--json")  # raises today
     assert run.code == 2, run
     assert len(run.err_lines) == 1, run
+
+
+# --------------------------------------------------------------------------- edge options
+
+
+def test_empty_out_is_invalid():
+    assert_invalid(harwing("flutter", "--out", "", "--json"), "--out", "empty")
+
+
+def test_second_config_is_invalid(tmp_path):
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text('preset = "goland"\n')
+    b.write_text("[air]\ndensity = 1.0\n")
+    assert_invalid(
+        harwing("flutter", "--config", str(a), "--config", str(b), "--json"), "--config", "twice"
+    )
+
+
+def test_reproduce_without_json_prints_the_table(reproduce_run, tmp_path):
+    from harwing_jax.reproduce import summary_text
+
+    _, r = reproduce_run
+    text = summary_text(r)
+    lines = text.splitlines()
+    assert lines[0].split()[:2] == ["quantity", "paper"]
+    assert "np.float64" not in text and "{" not in text
+    assert len([ln for ln in lines if "%" in ln]) >= 6  # one difference per computed row
+    assert any(ln.startswith("Goland wing flutter speed") for ln in lines)

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from harwing_jax import params
+from harwing_jax import params, presets
 from harwing_jax.config import (
     flat_float_keys,
     get_value,
@@ -41,9 +41,9 @@ def write(tmp_path, text: str, name: str = "run.toml"):
 # ------------------------------------------------------------------ presets and loading
 
 
-@pytest.mark.parametrize("name", sorted(params.PRESETS))
+@pytest.mark.parametrize("name", sorted(presets.PRESETS))
 def test_every_preset_validates(name):
-    cfg = params.preset(name)
+    cfg = presets.preset(name)
     assert validate(cfg) is cfg
     loaded = load_config(name)
     assert_same_config(loaded, cfg)
@@ -65,7 +65,7 @@ def test_file_with_base_preset_and_partial_override(tmp_path):
         'preset = "goland"\n\n[wing]\nmass = 40\n\n[model]\nn_strips = 12\n[air]\ndensity = 0.9\n',
     )
     cfg = load_config(file=path)  # the file's preset replaces the default argument
-    base = params.goland()
+    base = presets.goland()
     assert cfg.name == "goland"
     assert cfg.wing.mass == 40.0 and isinstance(cfg.wing.mass, float)
     assert cfg.model.n_strips == 12
@@ -164,12 +164,12 @@ def test_typical_section_switch():
 # ------------------------------------------------------------------ TOML round trip
 
 
-@pytest.mark.parametrize("name", sorted(params.PRESETS))
+@pytest.mark.parametrize("name", sorted(presets.PRESETS))
 def test_to_toml_round_trip(tmp_path, name):
-    cfg = params.preset(name)
+    cfg = presets.preset(name)
     text = to_toml(cfg)
     assert text.startswith(f'preset = "{name}"\n')
-    assert "design_speed" not in text  # None is omitted
+    assert "design_speed" not in text  # absent (scheduled) is omitted
     assert_same_config(load_config(file=write(tmp_path, text)), cfg)
 
 
@@ -194,7 +194,7 @@ def test_to_toml_round_trip_awkward_values(tmp_path):
 
 
 def test_to_toml_of_hand_built_config_uses_default_base(tmp_path):
-    cfg = dataclasses.replace(params.goland(), name="custom")
+    cfg = dataclasses.replace(presets.goland(), name="custom")
     text = to_toml(cfg)
     assert 'preset = "hu-zhou-2007"' in text
     again = load_config(file=write(tmp_path, text))
@@ -265,13 +265,14 @@ BAD_SETS = [
     ("mr.eta=-80", "mr.eta = -80.0 is invalid: must be > 0 (1/s)"),
     ("mr.c0a=-1", "mr.c0a = -1.0 is invalid: must be >= 0"),
     ("mr.alpha_b=-1", "mr.alpha_b = -1.0 is invalid: must be >= 0"),
-    ("mr.n=0.5", "mr.n = 0.5 is invalid: must be >= 1"),
+    ("mr.n=0.5", "mr.n: expected an integer, got 0.5"),
+    ("mr.n=0", "mr.n = 0 is invalid: must be an integer in [1, 10]"),
     ("control.design_speed=0", "control.design_speed = 0.0 is invalid: must be > 0 (m/s)"),
     ("control.input_weight=0", "control.input_weight = 0.0 is invalid: must be > 0"),
     ("control.measurement_noise=-1e-6", "control.measurement_noise = -1e-06 is invalid"),
     ("simulation.duration=0", "simulation.duration = 0.0 is invalid: must be > 0 (s)"),
     ("simulation.rtol=1", "simulation.rtol = 1.0 is invalid: must satisfy 0 < value < 1"),
-    ("simulation.atol=0", "simulation.atol = 0.0 is invalid: must be > 0"),
+    ("simulation.atol=0", "simulation.atol = 0.0 is invalid: must satisfy 0 < value < 1"),
     (
         "simulation.initial_aileron_deg=90",
         "simulation.initial_aileron_deg = 90.0 is invalid: must satisfy -90 < value < 90",
@@ -308,7 +309,7 @@ def test_bad_set_raises_naming_the_key(text, expected):
 
 def test_goland_without_aileron_allows_zero_aileron_properties():
     # n_aileron = 0: the aileron inertia and stiffness may be zero but not negative.
-    validate(params.goland())
+    validate(presets.goland())
     with pytest.raises(
         ValueError, match=r"^wing\.inertia_aileron = -1\.0 is invalid: must be >= 0"
     ):
@@ -375,7 +376,7 @@ def test_directory_is_not_readable(tmp_path):
 
 
 def test_validate_rejects_non_python_ints_and_bad_shapes():
-    cfg = params.preset("hu-zhou-2007")
+    cfg = presets.preset("hu-zhou-2007")
     with pytest.raises(ValueError, match=r"^model\.n_strips = 2\.5 is invalid"):
         validate(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, n_strips=2.5)))
     with pytest.raises(ValueError, match=r"^model\.n_bending = True is invalid"):
@@ -390,7 +391,7 @@ def test_validate_rejects_non_python_ints_and_bad_shapes():
 
 
 def test_validate_accepts_jax_scalars_and_skips_tracers():
-    cfg = params.preset("hu-zhou-2007")
+    cfg = presets.preset("hu-zhou-2007")
     as_jax = jax.tree_util.tree_map(jax.numpy.asarray, cfg)
     assert validate(as_jax) is as_jax
 
@@ -406,7 +407,7 @@ def test_require_x64_refuses_float32():
     jax.config.update("jax_enable_x64", False)
     try:
         with pytest.raises(RuntimeError, match="needs float64"):
-            validate(params.preset("goland"))
+            validate(presets.preset("goland"))
     finally:
         jax.config.update("jax_enable_x64", True)
 
@@ -415,7 +416,7 @@ def test_require_x64_refuses_float32():
 
 
 def test_flat_float_keys_and_get_value():
-    cfg = params.preset("hu-zhou-2007")
+    cfg = presets.preset("hu-zhou-2007")
     keys = flat_float_keys(cfg)
     assert keys[0] == "wing.semichord"
     assert len(keys) == len(set(keys)) == 16 + 1 + 2 + 2 + 2
@@ -429,17 +430,19 @@ def test_flat_float_keys_and_get_value():
         "dampers.v_max",
     ]
     assert keys == flat_float_keys(cfg)  # deterministic
-    # The keys cover exactly the float leaves of the three sections.
+    # The keys cover exactly the float leaves of the three sections, where the interface's
+    # dampers.v_max is the MR damper's v_max (a property of its drive, not of the design).
     n_leaves = sum(
         np.size(x) for s in (cfg.wing, cfg.air, cfg.dampers) for x in jax.tree_util.tree_leaves(s)
     )
-    assert len(keys) == n_leaves
+    assert len(keys) == n_leaves + 1
+    assert get_value(cfg, "dampers.v_max") is cfg.mr.v_max
     assert get_value(cfg, "wing.mass") == cfg.wing.mass
     assert get_value(cfg, "dampers.positions[1]") == 4.0
     assert math.isclose(get_value(cfg, "dampers.positions[0]"), 4.0 / 3.0)
     np.testing.assert_array_equal(get_value(cfg, "dampers.viscous_size"), [5.0, 5.0])
     assert get_value(cfg, "model.n_strips") == 20
-    assert flat_float_keys(params.goland())[-2:] == ["dampers.lever_arm", "dampers.v_max"]
+    assert flat_float_keys(presets.goland())[-2:] == ["dampers.lever_arm", "dampers.v_max"]
 
 
 @pytest.mark.parametrize(
@@ -453,5 +456,5 @@ def test_flat_float_keys_and_get_value():
 )
 def test_get_value_errors(key, expected):
     with pytest.raises(ValueError) as info:
-        get_value(params.preset("hu-zhou-2007"), key)
+        get_value(presets.preset("hu-zhou-2007"), key)
     assert str(info.value).startswith(expected)

@@ -11,29 +11,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from harwing_jax import params
-from harwing_jax.aerodynamics import JONES_POLES, JONES_WEIGHTS
-from harwing_jax.control import make_system
-from harwing_jax.flutter import (
-    FlutterStatus,
-    calibrate_stiffness_factor,
-    critical_point,
-    flutter,
-    flutter_point,
-    flutter_speed_gradient,
-    sweep,
-)
-from harwing_jax.params import as_arrays
+from harwing_jax import params, presets
+from harwing_jax.analysis import FlutterStatus, critical_point
+from harwing_jax.api import calibrate, flutter, flutter_point, flutter_speed_gradient, sweep
+from harwing_jax.control import closed_loop, control_named
+from harwing_jax.model.aerodynamics import JONES_POLES, JONES_WEIGHTS
+
+from helpers import as_arrays, with_model, with_wing
 
 C0 = 0.5 + JONES_WEIGHTS[0] / JONES_POLES[0] + JONES_WEIGHTS[1] / JONES_POLES[1]
-
-
-def _with_model(cfg, **kw):
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **kw))
-
-
-def _with_wing(cfg, **kw):
-    return dataclasses.replace(cfg, wing=dataclasses.replace(cfg.wing, **kw))
 
 
 # --- published benchmarks ----------------------------------------------------------------
@@ -41,7 +27,7 @@ def _with_wing(cfg, **kw):
 
 @pytest.fixture(scope="module")
 def goland():
-    return flutter(params.goland())
+    return flutter(presets.goland())
 
 
 def test_goland_flutter_speed_and_frequency(goland):
@@ -52,7 +38,7 @@ def test_goland_flutter_speed_and_frequency(goland):
 
 
 def test_goland_converged_in_modes_and_strips(goland):
-    finer = flutter(_with_model(params.goland(), n_bending=6, n_torsion=5, n_strips=50))
+    finer = flutter(with_model(presets.goland(), n_bending=6, n_torsion=5, n_strips=50))
     assert (
         abs(finer.flutter_speed_m_s - goland.flutter_speed_m_s) / goland.flutter_speed_m_s < 5e-3
     )
@@ -65,7 +51,7 @@ def test_goland_converged_in_modes_and_strips(goland):
 def test_goland_divergence_matches_strip_torsion_formula():
     # Unswept, chordwise rigid: divergence is pure torsion with sin(pi y / 2l), so
     # GJ (pi/2l)^2 = 2 pi rho U^2 b^2 (1/2 + a) C(0), up to the strip (midpoint) rule.
-    cfg = params.goland()
+    cfg = presets.goland()
     w = cfg.wing
     rep = flutter(cfg, speed_min=10.0, speed_max=400.0)
     expected = np.sqrt(
@@ -77,7 +63,7 @@ def test_goland_divergence_matches_strip_torsion_formula():
 
 
 def test_hodges_pierce_typical_section():
-    cfg = params.typical_section()
+    cfg = presets.typical_section()
     rep = flutter(cfg)
     w = cfg.wing
     reduced = rep.flutter_speed_m_s / (
@@ -88,7 +74,7 @@ def test_hodges_pierce_typical_section():
 
 def test_typical_section_divergence_is_exact():
     # Steady: k_alpha = 2 pi rho U^2 b^2 (1/2 + a) C(0), no discretisation at all.
-    cfg = params.typical_section()
+    cfg = presets.typical_section()
     w = cfg.wing
     rep = flutter(cfg)
     expected = np.sqrt(
@@ -103,7 +89,7 @@ def test_typical_section_divergence_is_exact():
 
 @pytest.fixture(scope="module")
 def literal():
-    return flutter(params.hu_zhou_2007_literal())
+    return flutter(presets.hu_zhou_2007_literal())
 
 
 def test_literal_table1_flutters_near_028(literal):
@@ -114,9 +100,9 @@ def test_literal_table1_flutters_near_028(literal):
 
 
 def test_calibrated_preset_flutters_at_125_and_scales_exactly(literal):
-    rep = flutter(params.hu_zhou_2007())
+    rep = flutter(presets.hu_zhou_2007())
     assert abs(rep.flutter_speed_m_s - 12.5) < 1e-6
-    F = params.CALIBRATED_STIFFNESS_FACTOR
+    F = presets.CALIBRATED_STIFFNESS_FACTOR
     # No other time scale in the model: speed and frequency scale with sqrt(F).
     assert rep.flutter_frequency_hz == pytest.approx(
         literal.flutter_frequency_hz * F**0.5, rel=1e-8
@@ -126,14 +112,14 @@ def test_calibrated_preset_flutters_at_125_and_scales_exactly(literal):
 
 
 def test_stored_calibration_factor_is_recomputed():
-    cal = calibrate_stiffness_factor(params.hu_zhou_2007_literal(), 12.5)
-    assert cal.factor == pytest.approx(params.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
+    cal = calibrate(presets.hu_zhou_2007_literal(), 12.5)
+    assert cal.factor == pytest.approx(presets.CALIBRATED_STIFFNESS_FACTOR, rel=1e-9)
     assert abs(cal.flutter_speed_m_s - 12.5) < 1e-9
     assert cal.newton_steps <= 3
 
 
 def test_status_reports():
-    cfg = params.hu_zhou_2007()
+    cfg = presets.hu_zhou_2007()
     stable = flutter(cfg, speed_max=5.0)
     assert not stable.found and stable.flutter_speed_m_s is None
     assert "no crossing" in stable.reason
@@ -142,19 +128,19 @@ def test_status_reports():
 
 
 def test_bad_speed_range_is_rejected():
-    with pytest.raises(ValueError, match="--speed-max"):
-        flutter(params.hu_zhou_2007(), speed_min=5.0, speed_max=2.0)
-    with pytest.raises(ValueError, match="--speed-min"):
-        flutter(params.hu_zhou_2007(), speed_min=float("nan"))
+    with pytest.raises(ValueError, match="^flutter.speed_max = 2.0 is invalid"):
+        flutter(presets.hu_zhou_2007(), speed_min=5.0, speed_max=2.0)
+    with pytest.raises(ValueError, match="^flutter.speed_min = nan is invalid"):
+        flutter(presets.hu_zhou_2007(), speed_min=float("nan"))
 
 
 def test_passive_dampers_raise_flutter_speed():
-    cfg = params.hu_zhou_2007()
+    cfg = presets.hu_zhou_2007()
     assert flutter(cfg, "passive").flutter_speed_m_s > flutter(cfg).flutter_speed_m_s + 1.0
 
 
 def test_sweep_tracks_the_flutter_branch():
-    cfg = params.hu_zhou_2007()
+    cfg = presets.hu_zhou_2007()
     speeds = np.linspace(5.0, 20.0, 151)
     sw = sweep(cfg, speeds)
     eigs = np.asarray(sw.eigenvalues)
@@ -175,9 +161,9 @@ def test_sweep_tracks_the_flutter_branch():
 def test_sharded_sweep_matches_single_device():
     code = (
         "import jax; jax.config.update('jax_enable_x64', True);"
-        "import numpy as np; from harwing_jax import params;"
-        "from harwing_jax.flutter import sweep;"
-        "s = np.linspace(5, 20, 33); c = params.hu_zhou_2007();"
+        "import numpy as np; from harwing_jax import presets;"
+        "from harwing_jax.api import sweep;"
+        "s = np.linspace(5, 20, 33); c = presets.hu_zhou_2007();"
         "a = np.asarray(sweep(c, s).eigenvalues);"
         "b = np.asarray(sweep(c, s, devices=2).eigenvalues);"
         "print(len(jax.devices()), np.max(np.abs(a - b)))"
@@ -196,16 +182,15 @@ def test_sharded_sweep_matches_single_device():
 
 # Positions matter only with a flexible aileron; a hinge spring puts hinge_stiffness inside
 # its domain (>= 0), so that central differences can straddle the base value.
-FLEX = _with_wing(_with_model(params.hu_zhou_2007(), n_aileron=2), hinge_stiffness=50.0)
+FLEX = with_wing(with_model(presets.hu_zhou_2007(), n_aileron=2), hinge_stiffness=50.0)
 
 
 @pytest.fixture(scope="module")
 def speed_fn():
     @eqx.filter_jit
     def speed(cfg, control, lo, hi):
-        return critical_point(
-            make_system(cfg, control), lo, hi, cfg.flutter.n_speeds
-        ).flutter_speed
+        system = closed_loop(cfg.parameters, control_named(control))
+        return critical_point(system, lo, hi, cfg.flutter.n_speeds).flutter_speed
 
     return speed
 
@@ -259,7 +244,7 @@ def test_gradient_matches_finite_differences(control, speed_fn):
 
 
 def test_position_gradient_is_exactly_zero_with_rigid_aileron():
-    _, grad = flutter_speed_gradient(params.hu_zhou_2007(), "passive")
+    _, grad = flutter_speed_gradient(presets.hu_zhou_2007(), "passive")
     assert np.all(np.asarray(grad.dampers.positions) == 0.0)
     # ...but not with a flexible aileron.
     _, flex = flutter_speed_gradient(FLEX, "passive")
@@ -349,7 +334,7 @@ def test_regression_pins(goland, literal):
     assert 2 * np.pi * goland.flutter_frequency_hz == pytest.approx(69.34166, rel=1e-6)
     assert literal.flutter_speed_m_s == pytest.approx(0.2782730477, rel=1e-6)
     assert literal.flutter_frequency_hz == pytest.approx(0.01725704559, rel=1e-6)
-    sec = params.typical_section()
+    sec = presets.typical_section()
     assert flutter(sec).flutter_speed_m_s == pytest.approx(2.1703738, rel=1e-6)
 
 
@@ -357,6 +342,6 @@ def test_noise_level_real_parts_are_not_flutter():
     # In near-vacuum the structure is lightly damped but stable; roundoff in Re(lambda) at
     # the lowest speeds must not be read as a crossing.
     # (Without the noise floor this case reads as "already unstable at the lowest speed".)
-    cfg = dataclasses.replace(params.hu_zhou_2007(), air=params.Air(density=1e-9))
+    cfg = dataclasses.replace(presets.hu_zhou_2007(), air=params.Air(density=1e-9))
     rep = flutter(cfg, speed_min=1e-3, speed_max=1.0)
     assert not rep.found and "no crossing" in rep.reason

@@ -12,25 +12,25 @@ import pathlib
 import numpy as np
 import pytest
 
-from harwing_jax import params
+from harwing_jax import presets
+from harwing_jax.api import flutter, flutter_speed_gradient
 from harwing_jax.config import flat_float_keys, get_value
-from harwing_jax.flutter import flutter, flutter_speed_gradient
 
 PINS = json.loads((pathlib.Path(__file__).parent / "data" / "regression_pins.json").read_text())
 RTOL = 1e-12
 
 
 def _flexible_aileron():
-    c = params.hu_zhou_2007()
+    c = presets.hu_zhou_2007()
     c = dataclasses.replace(c, model=dataclasses.replace(c.model, n_aileron=2))
     return dataclasses.replace(c, wing=dataclasses.replace(c.wing, hinge_stiffness=50.0))
 
 
 CONFIGS = {
-    "hu-zhou-2007": params.hu_zhou_2007,
-    "hu-zhou-2007-literal": params.hu_zhou_2007_literal,
-    "goland": params.goland,
-    "typical-section": params.typical_section,
+    "hu-zhou-2007": presets.hu_zhou_2007,
+    "hu-zhou-2007-literal": presets.hu_zhou_2007_literal,
+    "goland": presets.goland,
+    "typical-section": presets.typical_section,
     "flexible-aileron": _flexible_aileron,
 }
 

@@ -9,7 +9,6 @@ References used here and written independently of the library:
 - in-vacuo modes by scipy.linalg.eigh(K, M).
 """
 
-import dataclasses
 
 import equinox as eqx
 import jax
@@ -19,7 +18,10 @@ import pytest
 import scipy.linalg
 import scipy.optimize
 
-from harwing_jax import params, structure
+from harwing_jax import params, presets
+from harwing_jax.model import structure
+
+from helpers import as_arrays, with_model, with_wing
 
 jax.config.update("jax_enable_x64", True)
 
@@ -31,15 +33,7 @@ _structural_model = eqx.filter_jit(structure.structural_model)
 
 def structural_model(cfg):
     """structure.structural_model, jitted once per discretisation (float leaves traced)."""
-    return _structural_model(params.as_arrays(cfg))
-
-
-def with_wing(cfg, **changes):
-    return dataclasses.replace(cfg, wing=dataclasses.replace(cfg.wing, **changes))
-
-
-def with_model(cfg, **changes):
-    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **changes))
+    return _structural_model(as_arrays(cfg.wing), cfg.model)
 
 
 def krylov_mode(lam_l, y, span):
@@ -162,7 +156,7 @@ def test_clamped_free_roots_solve_characteristic_equation():
 
 @pytest.fixture(scope="module")
 def shape_setup():
-    cfg = with_model(params.hu_zhou_2007(), n_bending=6, n_torsion=3, n_aileron=3)
+    cfg = with_model(presets.hu_zhou_2007(), n_bending=6, n_torsion=3, n_aileron=3)
     wing, model = cfg.wing, cfg.model
 
     def rows(y):  # (3, n_dof) A and B at one station
@@ -278,9 +272,9 @@ def test_torsion_and_aileron_shapes(shape_setup):
 # ------------------------------------------------------------------ mass and stiffness
 
 
-@pytest.mark.parametrize("name", sorted(params.PRESETS))
+@pytest.mark.parametrize("name", sorted(presets.PRESETS))
 def test_mass_symmetric_positive_definite_presets(name):
-    sm = structural_model(params.preset(name))
+    sm = structural_model(presets.preset(name))
     M = np.asarray(sm.mass)
     np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-14 * np.abs(M).max())
     assert np.linalg.eigvalsh(0.5 * (M + M.T)).min() > 0
@@ -288,7 +282,7 @@ def test_mass_symmetric_positive_definite_presets(name):
 
 @pytest.mark.parametrize("nb", [0, 1, 2, 3])
 def test_mass_positive_definite_any_aileron_count(nb):
-    cfg = with_model(params.hu_zhou_2007(), n_aileron=nb)
+    cfg = with_model(presets.hu_zhou_2007(), n_aileron=nb)
     sm = structural_model(cfg)
     M = np.asarray(sm.mass)
     K = np.asarray(sm.stiffness)
@@ -301,12 +295,12 @@ def test_mass_positive_definite_any_aileron_count(nb):
 @pytest.mark.parametrize(
     "cfg",
     [
-        with_model(params.hu_zhou_2007(), n_bending=3, n_torsion=2, n_aileron=3),
+        with_model(presets.hu_zhou_2007(), n_bending=3, n_torsion=2, n_aileron=3),
         with_wing(
-            with_model(params.hu_zhou_2007(), n_bending=2, n_torsion=2, n_aileron=2),
+            with_model(presets.hu_zhou_2007(), n_bending=2, n_torsion=2, n_aileron=2),
             hinge_stiffness=37.0,
         ),
-        params.goland(),
+        presets.goland(),
     ],
     ids=["hu-zhou-3-2-3", "hu-zhou-hinge-spring", "goland"],
 )
@@ -324,7 +318,7 @@ def test_generalized_matrices_against_independent_quadrature(cfg):
 
 @pytest.mark.parametrize("base", ["hu-zhou-2007", "goland"])
 def test_uniform_wing_frequencies_are_beam_and_shaft_values(base):
-    cfg = uniform_no_aileron(params.preset(base))
+    cfg = uniform_no_aileron(presets.preset(base))
     if base == "hu-zhou-2007":
         cfg = with_model(cfg, n_bending=3, n_torsion=2)
     nh, na = cfg.model.n_bending, cfg.model.n_torsion
@@ -342,7 +336,7 @@ def test_goland_mass_coupling_spreads_frequencies():
     vectors, whose Rayleigh quotients the static moment S_alpha (off-diagonal in M) leaves
     unchanged; so the coupled lowest frequency lies below the decoupled lowest and the
     coupled highest above the decoupled highest (strictly, since S_alpha != 0)."""
-    cfg = params.goland()
+    cfg = presets.goland()
     omega = np.sort(np.asarray(structural_model(cfg).frequencies))
     dec = np.sort(
         np.asarray(structural_model(with_wing(cfg, static_moment_pitch=0.0)).frequencies)
@@ -353,7 +347,7 @@ def test_goland_mass_coupling_spreads_frequencies():
 
 def test_stiffness_scaling_scales_frequencies():
     F = 7.3
-    for cfg in (params.hu_zhou_2007(), params.goland()):
+    for cfg in (presets.hu_zhou_2007(), presets.goland()):
         w0 = np.asarray(structural_model(cfg).frequencies)
         w1 = np.asarray(structural_model(params.scale_stiffness(cfg, F)).frequencies)
         np.testing.assert_allclose(w1, np.sqrt(F) * w0, rtol=1e-10, atol=0)
@@ -365,7 +359,7 @@ def test_stiffness_scaling_scales_frequencies():
 def test_paper_aileron_is_rigid_body_mode():
     """SPEC 2 fact 1: with N_beta = 1 the aileron has no structural stiffness, whatever
     k_beta is; a hinge spring restores it, and its frequency rises with the spring."""
-    cfg = params.hu_zhou_2007()
+    cfg = presets.hu_zhou_2007()
     assert cfg.model.n_aileron == 1 and cfg.wing.hinge_stiffness == 0.0
     for kb in (cfg.wing.aileron_stiffness, 1e3 * cfg.wing.aileron_stiffness):
         sm = structural_model(with_wing(cfg, aileron_stiffness=kb))
@@ -415,9 +409,9 @@ def reference_modal(M, K, xis, fam):
 @pytest.mark.parametrize(
     "cfg",
     [
-        params.hu_zhou_2007(),
-        with_model(params.hu_zhou_2007(), n_bending=3, n_torsion=2, n_aileron=3),
-        with_wing(params.hu_zhou_2007(), hinge_stiffness=500.0),
+        presets.hu_zhou_2007(),
+        with_model(presets.hu_zhou_2007(), n_bending=3, n_torsion=2, n_aileron=3),
+        with_wing(presets.hu_zhou_2007(), hinge_stiffness=500.0),
     ],
     ids=["paper", "flexible-aileron", "hinge-spring"],
 )
@@ -451,7 +445,7 @@ def test_modal_damping(cfg):
 
 def test_modal_damping_families_of_paper_wing():
     """The paper's wing: rigid aileron (xi_beta), then bending, bending, torsion-dominated."""
-    cfg = params.hu_zhou_2007()
+    cfg = presets.hu_zhou_2007()
     sm = structural_model(cfg)
     fam = np.asarray(sm.families)[np.argsort(np.asarray(sm.frequencies))]
     np.testing.assert_array_equal(fam, [2, 0, 0, 1])
@@ -461,7 +455,7 @@ def test_modal_damping_families_of_paper_wing():
 
 
 def test_gauss_quadrature_converged():
-    cfg = with_model(params.hu_zhou_2007(), n_bending=4, n_torsion=3, n_aileron=3, n_gauss=64)
+    cfg = with_model(presets.hu_zhou_2007(), n_bending=4, n_torsion=3, n_aileron=3, n_gauss=64)
     cfg2 = with_model(cfg, n_gauss=128)
     s1, s2 = structural_model(cfg), structural_model(cfg2)
     for x, y in ((s1.mass, s2.mass), (s1.stiffness, s2.stiffness)):

@@ -21,11 +21,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from .params import Config, Model, Wing
+from ..params import Model, Wing
 
 __all__ = [
     "clamped_free_roots",
+    "family_index",
     "mode_shapes",
+    "section_mass",
     "StructuralModel",
     "structural_model",
 ]
@@ -176,9 +178,8 @@ def _safe_sqrt(x: Array, floor: Array) -> Array:
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
-def structural_model(cfg: Config) -> StructuralModel:
+def structural_model(wing: Wing, model: Model) -> StructuralModel:
     """Mass, stiffness and modal damping C_s = M Phi diag(2 xi_j omega_j) Phi^T M (SPEC 2)."""
-    wing, model = cfg.wing, cfg.model
     M, K = _integrals(wing, model)
     L = jnp.linalg.cholesky(M)
     Linv = jax.scipy.linalg.solve_triangular(L, jnp.eye(M.shape[0]), lower=True)

@@ -18,7 +18,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Complex, Float
 
-from .params import Wing
+from ..params import Wing
 
 __all__ = [
     "JONES_POLES",

@@ -1,0 +1,204 @@
+"""Reading a run configuration from a preset, a TOML file and ``--set`` strings, and writing
+it back as TOML (SPEC 10).
+
+Users describe a run as a named preset, optionally a TOML file that overrides some of its
+keys (``preset = "..."`` at the top of the file names the base), and ``SECTION.KEY=VALUE``
+strings applied last. Each value is parsed by the rule its field carries, so a wrong type is a
+one-line ``ValueError`` naming the key (CLI exit code 2), never a TypeError.
+
+Decisions the rest of the package relies on:
+
+- ``dampers.positions`` and ``dampers.viscous_size`` are 1-D float64 vectors of equal
+  length; a scalar ``viscous_size`` is broadcast to every damper.
+- ``control.design_speed`` is absent (NaN: a design scheduled on the airspeed) unless given;
+  TOML has no null, so :func:`to_toml` omits it then.
+- The resolved Config keeps ``name`` = the base preset's name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import tomllib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..params import Config
+from ..presets import DEFAULT_PRESET, PRESETS
+from ..presets import preset as _preset
+from ..rules import describe
+from .schema import Key, key_named, keys, sections, unknown
+from .validation import validate
+
+__all__ = ["load_config", "parse_set", "to_toml"]
+
+
+def _read_toml(file: str | os.PathLike) -> dict[str, Any]:
+    if not isinstance(file, str | os.PathLike):
+        raise ValueError(f"config: expected the path of a TOML file, got {describe(file)}")
+    shown = os.fspath(file)
+    try:
+        with open(file, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"config: {shown} is not valid TOML: {err}") from None
+    except OSError as err:
+        raise ValueError(f"config: cannot read {shown}: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise ValueError(f"config: {shown} is not valid TOML: {err}") from None
+
+
+def _file_overrides(data: dict[str, Any]) -> list[tuple[Key, Any]]:
+    """(key, raw value) pairs of a parsed file, in file order; `preset` excluded."""
+    schema = sections()
+    out = []
+    for section, table in data.items():
+        if section == "preset":
+            continue
+        if section not in schema:
+            raise unknown(section, None)
+        if not isinstance(table, dict):
+            raise ValueError(  # noqa: TRY004 (a wrong type is an invalid input: exit code 2)
+                f"{section}: expected a table [{section}], got {describe(table)}"
+            )
+        for field, value in table.items():
+            out.append((key_named(f"{section}.{field}"), value))
+    return out
+
+
+_SET_RE = re.compile(r"^\s*([^=\s]+)\s*=(.*)$", re.DOTALL)
+
+
+def parse_set(text: Any) -> tuple[Key, Any]:
+    """`SECTION.KEY=VALUE`, VALUE read as a TOML value: (key, raw value)."""
+    if not isinstance(text, str):
+        raise ValueError(f"--set: expected a SECTION.KEY=VALUE string, got {describe(text)}")
+    match = _SET_RE.match(text)
+    if not match:
+        raise ValueError(f"{text.strip()}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
+    name, raw = match.group(1), match.group(2).strip()
+    if name == "preset":
+        raise ValueError("preset: cannot be set with --set; use --preset or the file's preset")
+    section, dot, field = name.partition(".")
+    if not dot or not field:
+        raise ValueError(f"{name}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
+    key = key_named(name)
+    try:
+        parsed = tomllib.loads(f"v = {raw}")
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(
+            f"{name}: cannot read {raw!r} as a TOML value (strings need quotes): {err}"
+        ) from None
+    if list(parsed) != ["v"]:
+        raise ValueError(f"{name}: cannot read {raw!r} as a single TOML value")
+    return key, parsed["v"]
+
+
+def _resolve_dampers(base, given: dict[str, Any]):
+    """Apply damper overrides, keeping positions and viscous_size the same length."""
+    positions = given.get("positions", np.asarray(base.positions, dtype=np.float64))
+    n = positions.shape[0]
+    if "viscous_size" in given:
+        size = given["viscous_size"]
+        if isinstance(size, float):
+            size = np.full((n,), size)
+    else:
+        size = np.asarray(base.viscous_size, dtype=np.float64).reshape(-1)
+        if size.shape[0] != n:
+            if size.shape[0] > 0 and np.all(size == size[0]):
+                size = np.full((n,), size[0])
+            else:
+                raise ValueError(
+                    f"dampers.viscous_size: must be given when dampers.positions changes from "
+                    f"{size.shape[0]} to {n} dampers (one number for all, or a list of {n})"
+                )
+    changes = {k: v for k, v in given.items() if k not in ("positions", "viscous_size")}
+    return dataclasses.replace(base, positions=positions, viscous_size=size, **changes)
+
+
+def load_config(
+    preset: str = DEFAULT_PRESET,
+    file: str | os.PathLike | None = None,
+    sets: Sequence[str] = (),
+) -> Config:
+    """The Config of a run: a preset, overridden by a TOML file, then by `--set` strings.
+
+    The file may name its base with a top-level ``preset = "..."`` (it replaces
+    ``preset``); every key it omits keeps the base's value. Each string of ``sets`` is
+    ``SECTION.KEY=VALUE`` with VALUE a TOML value, applied in order after the file. The result
+    is validated; every problem raises a one-line ValueError naming the key.
+    """
+    if isinstance(sets, str):
+        sets = [sets]  # a single string would otherwise be split into characters
+    if not isinstance(sets, Sequence):
+        raise ValueError(
+            f"--set: expected a list of SECTION.KEY=VALUE strings, got {describe(sets)}"
+        )
+    overrides: list[tuple[Key, Any]] = []
+    if file is not None:
+        data = _read_toml(file)
+        if "preset" in data:
+            if not isinstance(data["preset"], str):
+                raise ValueError(
+                    f"preset: expected a preset name in quotes, got {describe(data['preset'])}"
+                )
+            preset = data["preset"]
+        overrides += _file_overrides(data)
+    overrides += [parse_set(text) for text in sets]
+    base = _preset(preset)
+
+    given: dict[str, dict[str, Any]] = {}
+    for key, value in overrides:
+        given.setdefault(key.section, {})[key.field] = key.rule.parse(key.name, value, key.unit)
+
+    changes: dict[str, Any] = {}
+    for section, values in given.items():
+        module = getattr(base, section)
+        if section == "dampers":
+            changes[section] = _resolve_dampers(module, values)
+        else:
+            changes[section] = dataclasses.replace(module, **values)
+    cfg = dataclasses.replace(base, **changes) if changes else base
+    return validate(cfg)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool | np.bool_):
+        return "true" if value else "false"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        return repr(float(arr))  # repr round-trips exactly; inf/nan are valid TOML
+    return "[" + ", ".join(repr(float(x)) for x in arr.reshape(-1)) + "]"
+
+
+def to_toml(cfg: Config) -> str:
+    """The resolved config as TOML text, every key written, so a run can be repeated exactly.
+
+    ``load_config(file=<this text saved>)`` gives back an equal Config. The top-level preset is
+    ``cfg.name`` when that names a preset (else the default preset, with a comment); only
+    ``control.design_speed`` is omitted when absent (scheduled), since TOML has no null.
+    """
+    lines = []
+    if cfg.name in PRESETS:
+        lines.append(f"preset = {_toml_value(cfg.name)}")
+    else:
+        lines.append(f"# built from {cfg.name!r}, which is not a preset; every key is written")
+        lines.append(f"preset = {_toml_value(DEFAULT_PRESET)}")
+    section = None
+    for k in keys():
+        if k.toml_section != section:
+            section = k.toml_section
+            lines += ["", f"[{section}]"]
+        value = k.get(cfg)
+        if k.name == "control.design_speed" and np.isnan(float(value)):
+            continue
+        lines.append(f"{k.toml_field} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,162 @@
+"""Checking a Config: every field against its own rule, then the rules that join fields.
+
+One call per entry point: :func:`validate` remembers the configurations it has passed (by
+identity; Modules are immutable and their vectors read-only), so an entry point that hands a
+checked Config to another does not check it twice.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import jax
+import numpy as np
+
+from ..params import Config
+from ..rules import Real, is_tracer
+from .schema import Key, keys
+
+__all__ = ["check_speed_range", "require_x64", "validate"]
+
+_passed: weakref.WeakValueDictionary[int, Config] = weakref.WeakValueDictionary()
+
+
+def require_x64() -> None:
+    """Refuse to run in float32: flutter eigenvalues and Riccati solves need float64 (SPEC 1).
+
+    Entry points (CLI, tests, studies) switch x64 on; importing the library never does.
+    """
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(
+            "harwing_jax needs float64: call jax.config.update('jax_enable_x64', True) "
+            "before using it"
+        )
+
+
+def _fmt(value: Any) -> str:
+    return repr(float(value)) if isinstance(value, float | np.floating) else repr(value)
+
+
+def _check_field(k: Key, cfg: Config) -> Any:
+    value = k.get(cfg)
+    if k.name == "control.design_speed" and _is_nan(value):
+        return None  # absent: the design is scheduled on the airspeed
+    return k.rule.check(k.name, value, k.unit)
+
+
+def _is_nan(value: Any) -> bool:
+    if is_tracer(value):
+        return False
+    try:
+        return bool(np.isnan(np.asarray(value, dtype=np.float64)))
+    except (TypeError, ValueError):
+        return False
+
+
+def _concrete(value: Any) -> float | None:
+    return None if value is None or is_tracer(value) else float(value)
+
+
+def _check_model(model) -> None:
+    if not model.typical_section:
+        return
+    needs = {"n_bending": (1,), "n_torsion": (1,), "n_aileron": (0, 1), "n_strips": (1,)}
+    for field, allowed in needs.items():
+        value = getattr(model, field)
+        if value not in allowed:
+            choice = " or ".join(map(str, allowed))
+            raise ValueError(
+                f"model.{field} = {value} is invalid: must be {choice} for a typical "
+                "section (model.typical_section = true)"
+            )
+
+
+def _check_wing(cfg: Config) -> None:
+    w, n_aileron = cfg.wing, cfg.model.n_aileron
+    for name in ("inertia_aileron", "aileron_stiffness"):
+        x = _concrete(getattr(w, name))
+        if x is not None and n_aileron > 0 and not x > 0:
+            raise ValueError(
+                f"wing.{name} = {_fmt(x)} is invalid: must be > 0 when model.n_aileron > 0"
+            )
+    fields = "mass static_moment_pitch static_moment_aileron inertia_pitch inertia_aileron"
+    values = [_concrete(getattr(w, k)) for k in (*fields.split(), "semichord")]
+    a, c = _concrete(w.elastic_axis), _concrete(w.hinge)
+    if any(v is None for v in (*values, a, c)):
+        return
+    m, s_a, s_b, i_a, i_b, b = values
+    if n_aileron == 0:
+        if not m * i_a > s_a**2:
+            raise ValueError(
+                f"wing.static_moment_pitch = {_fmt(s_a)} is invalid: the section mass matrix "
+                f"is not positive definite; need static_moment_pitch^2 < mass * inertia_pitch "
+                f"(= {_fmt(m * i_a)}) (kg m/m)"
+            )
+        return
+    coupling = i_b + b * (c - a) * s_b
+    ms = np.array([[m, s_a, s_b], [s_a, i_a, coupling], [s_b, coupling, i_b]])
+    smallest = float(np.linalg.eigvalsh(ms)[0])
+    if not smallest > 0:
+        raise ValueError(
+            "wing.static_moment_pitch, wing.static_moment_aileron, wing.inertia_pitch, "
+            "wing.inertia_aileron: the section mass matrix [[m, S_a, S_b], [S_a, I_a, "
+            "I_b + b(c-a)S_b], [S_b, I_b + b(c-a)S_b, I_b]] is not positive definite "
+            f"(smallest eigenvalue {smallest:.6g}); reduce the static moments or raise the "
+            "inertias"
+        )
+
+
+def _check_dampers(cfg: Config) -> None:
+    positions, sizes = cfg.dampers.positions, cfg.dampers.viscous_size
+    span = _concrete(cfg.wing.semispan)
+    if not is_tracer(positions) and span is not None:
+        for i, y in enumerate(np.asarray(positions, dtype=np.float64)):
+            if not 0 <= y <= span:
+                raise ValueError(
+                    f"dampers.positions[{i}] = {_fmt(float(y))} is invalid: must lie in "
+                    f"[0, {_fmt(span)}] m (the semispan)"
+                )
+    n_pos, n_size = np.shape(positions)[0], np.shape(sizes)[0]
+    if n_size != n_pos:
+        raise ValueError(
+            f"dampers.viscous_size is invalid: has {n_size} values but dampers.positions has "
+            f"{n_pos}; give one per damper or a single number"
+        )
+
+
+def check_speed_range(lo: Any, hi: Any) -> tuple[float, float]:
+    """A flutter search range (m/s), checked as ``flutter.speed_min/speed_max``."""
+    rule = Real(gt=0)
+    rule.check("flutter.speed_min", lo, "m/s")
+    rule.check("flutter.speed_max", hi, "m/s")
+    lo, hi = float(lo), float(hi)
+    if not hi > lo:
+        raise ValueError(
+            f"flutter.speed_max = {_fmt(hi)} is invalid: must be > flutter.speed_min = "
+            f"{_fmt(lo)} (m/s)"
+        )
+    return lo, hi
+
+
+def validate(cfg: Config) -> Config:
+    """Check every value of ``cfg`` once, in plain Python, before any jitted physics runs.
+
+    Raises ValueError with a one-line message that starts with the offending ``section.key``
+    and says what is allowed; returns ``cfg`` unchanged when it is valid. Leaves that are JAX
+    tracers are skipped (there is no value to check under a trace). Also requires float64.
+    """
+    require_x64()
+    if not isinstance(cfg, Config):
+        raise ValueError(f"config: expected a harwing_jax Config, got {type(cfg).__name__}")
+    if _passed.get(id(cfg)) is cfg:
+        return cfg
+    for k in keys():
+        _check_field(k, cfg)
+    _check_model(cfg.model)
+    _check_wing(cfg)
+    _check_dampers(cfg)
+    check_speed_range(cfg.flutter.speed_min, cfg.flutter.speed_max)
+    if not any(is_tracer(x) for x in jax.tree_util.tree_leaves(cfg)):
+        _passed[id(cfg)] = cfg
+    return cfg

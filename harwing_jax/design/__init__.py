@@ -1,0 +1,3 @@
+"""Design on top of the analyses: calibration now; damper optimisation next."""
+
+from .calibrate import calibrate_stiffness as calibrate_stiffness

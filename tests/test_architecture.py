@@ -1,0 +1,278 @@
+"""The shape of the code: devices and controllers behind their interfaces, the plant's named
+layout, what is a leaf and what a setting, validation in one place, and the import layers."""
+
+import ast
+import dataclasses
+import pathlib
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from harwing_jax import api, cli, config, presets
+from harwing_jax.config import validation as validate_module
+from harwing_jax.control import (
+    AbstractController,
+    ClosedLoop,
+    NoControl,
+    StaticGain,
+    closed_loop,
+    control_named,
+)
+from harwing_jax.devices import AbstractHingeDevice, NoDevice, ViscousDamper
+from harwing_jax.model import assemble, mode_shapes
+
+from helpers import as_arrays, with_dampers, with_model
+
+PACKAGE = pathlib.Path(api.__file__).parent
+
+
+@pytest.fixture(scope="module")
+def flexible():
+    """Three aileron shapes, so that every damper station sees a different motion."""
+    cfg = with_model(presets.hu_zhou_2007(), n_aileron=3, n_strips=6)
+    cfg = with_dampers(cfg, [cfg.wing.semispan / 3, 0.8 * cfg.wing.semispan], [5.0, 8.0])
+    return cfg, eqx.filter_jit(assemble)(as_arrays(cfg.parameters))
+
+
+# ------------------------------------------------------------------ the plant's layout
+
+
+def test_plant_slices_and_selectors(flexible):
+    cfg, plant = flexible
+    n = plant.n_dof
+    assert (plant.q, plant.qdot, plant.lag) == (
+        slice(0, n),
+        slice(n, 2 * n),
+        slice(2 * n, plant.n_states),
+    )
+    assert plant.n_lag == 2 * cfg.model.n_strips
+    x = jax.random.normal(jax.random.key(0), (plant.n_states,))
+    A = mode_shapes(cfg.wing, cfg.model, jnp.asarray(cfg.dampers.positions))[0]
+    tip = mode_shapes(cfg.wing, cfg.model, jnp.asarray([cfg.wing.semispan]))[0][0]
+    q, qd = x[plant.q], x[plant.qdot]
+    np.testing.assert_allclose(plant.damper_deflection() @ x, A[:, 2] @ q, rtol=1e-14)
+    np.testing.assert_allclose(plant.damper_rate() @ x, A[:, 2] @ qd, rtol=1e-14)
+    # SPEC 7's sensors: tip plunge, tip pitch, then the aileron at each damper.
+    y = plant.measurement() @ x
+    assert y.shape == (2 + plant.n_dampers,)
+    np.testing.assert_allclose(y[:2], tip[:2] @ q, rtol=1e-14)
+    np.testing.assert_allclose(y[2:], A[:, 2] @ q, rtol=1e-14)
+    # Structural energy: (q^T K q + qd^T M qd) / 2, nothing from the lag states.
+    W = plant.structural_energy_weight()
+    e = q @ plant.structural_stiffness @ q + qd @ plant.structural_mass @ qd
+    np.testing.assert_allclose(x @ W @ x, e, rtol=1e-12)
+    assert np.all(np.asarray(W[plant.lag]) == 0)
+
+
+# ------------------------------------------------------------------ devices and controllers
+
+
+def test_interfaces_are_abstract():
+    with pytest.raises(TypeError):
+        AbstractHingeDevice()
+    with pytest.raises(TypeError):
+        AbstractController()
+
+
+def test_closed_loop_composes_device_and_controller(flexible):
+    cfg, plant = flexible
+    U = jnp.asarray(11.0)
+    As, B = plant.state_matrix(U), plant.inputs
+    size = jnp.asarray([5.0, 8.0])
+    viscous = ClosedLoop(plant, ViscousDamper(size=size), NoControl())
+    expected = As - B @ (size[:, None] * plant.damper_rate())
+    np.testing.assert_allclose(viscous.state_matrix(U), expected, rtol=1e-13, atol=1e-13)
+    # A full-state gain behind an ideal actuator is u = -K X.
+    K = jax.random.normal(jax.random.key(1), (plant.n_dampers, plant.n_states))
+
+    class Actuator(NoDevice):
+        feedthrough = True
+
+        def moment(self, deflection, rate, state, command):
+            return command
+
+        def linear_gains(self, n_dampers):
+            gains = super().linear_gains(n_dampers)
+            return dataclasses.replace(gains, command_gain=jnp.ones((n_dampers,)))
+
+    active = ClosedLoop(plant, Actuator(), StaticGain(gain=K))
+    np.testing.assert_allclose(active.state_matrix(U), As - B @ K, rtol=1e-12, atol=1e-12)
+    # The time domain of a linear loop is its state matrix.
+    for loop in (viscous, active):
+        y = loop.initial_state(jax.random.normal(jax.random.key(2), (plant.n_states,)))
+        dx, ds, dxc = loop.vector_field(0.0, y, U)
+        np.testing.assert_allclose(dx, loop.state_matrix(U) @ y[0], rtol=1e-11, atol=1e-11)
+        assert ds.shape == (plant.n_dampers, 0) and dxc.shape == (0,)
+
+
+def test_algebraic_loop_and_nonlinear_devices_are_refused(flexible):
+    _, plant = flexible
+
+    class ReadsMoment(NoControl):
+        reads_moment = True
+
+    class Feedthrough(NoDevice):
+        feedthrough = True
+
+    with pytest.raises(ValueError, match="algebraic loop"):
+        ClosedLoop(plant, Feedthrough(), ReadsMoment())
+
+    class Nonlinear(NoDevice):
+        def linear_gains(self, n_dampers):
+            return None
+
+    loop = ClosedLoop(plant, Nonlinear(), NoControl())
+    assert not loop.is_linear
+    with pytest.raises(ValueError, match="nonlinear"):
+        loop.state_matrix(jnp.asarray(10.0))
+
+
+def test_schemes_are_objects_made_from_names_at_the_edge():
+    assert control_named("passive") == control_named(control_named("passive"))
+    assert set(cli.build_parser()._subparsers._group_actions[0].choices)  # parser builds
+    with pytest.raises(ValueError, match="yet"):
+        control_named("clipped")
+    with pytest.raises(ValueError, match="unknown scheme"):
+        control_named(3)
+    goland = presets.goland()
+    with pytest.raises(ValueError, match=r"^model\.n_aileron = 0 is invalid"):
+        api.flutter(goland, "passive")
+    no_dampers = with_dampers(presets.hu_zhou_2007(), [], [])
+    with pytest.raises(ValueError, match=r"^dampers\.positions is empty"):
+        api.flutter(no_dampers, "passive")
+    loop = closed_loop(as_arrays(presets.hu_zhou_2007().parameters), control_named("passive"))
+    assert isinstance(loop.device, ViscousDamper) and isinstance(loop.controller, NoControl)
+
+
+# ------------------------------------------------------------------ leaves and settings
+
+
+def test_settings_are_not_leaves_and_get_no_gradient():
+    cfg = presets.hu_zhou_2007()
+    leaves = jax.tree_util.tree_leaves(cfg)
+    params_leaves = jax.tree_util.tree_leaves(cfg.parameters)
+    assert len(leaves) == len(params_leaves)  # flutter and simulation add none
+    assert all(isinstance(x, int) for x in (cfg.mr.n, cfg.model.n_strips, cfg.flutter.n_speeds))
+    _, grad = api.flutter_speed_gradient(cfg)
+    assert type(grad).__name__ == "Parameters"  # no flutter-search or simulation fields
+
+
+def test_scheduled_and_fixed_design_speed_share_a_tree_structure():
+    scheduled = config.load_config()
+    fixed = config.load_config(sets=["control.design_speed=12.5"])
+    assert scheduled.control.scheduled and not fixed.control.scheduled
+    assert jax.tree_util.tree_structure(scheduled) == jax.tree_util.tree_structure(fixed)
+
+
+def test_design_variables_are_a_pytree_of_their_own():
+    d = presets.hu_zhou_2007().dampers
+    names = [f.name for f in dataclasses.fields(d)]
+    assert names == ["positions", "viscous_size", "lever_arm"]
+    assert len(jax.tree_util.tree_leaves(d)) == 3
+
+
+# ------------------------------------------------------------------ validation
+
+
+def test_each_entry_point_validates_once(monkeypatch):
+    calls = []
+    original = validate_module._check_wing
+    monkeypatch.setattr(validate_module, "_check_wing", lambda c: calls.append(c) or original(c))
+    assert cli.main(["flutter", "--json", "--set", "wing.mass=51.2"]) == 0
+    assert len(calls) == 1
+    cfg = presets.goland()
+    api.flutter(cfg)
+    api.flutter(cfg)
+    api.flutter_speed_gradient(cfg)
+    assert len(calls) == 2
+
+
+@pytest.mark.parametrize(
+    ("call", "key"),
+    [
+        (lambda: config.load_config(sets=[123]), "--set"),
+        (lambda: config.load_config(sets=None), "--set"),
+        (lambda: config.load_config(preset=3), "preset"),
+        (lambda: config.load_config(file=3), "config"),
+        (lambda: api.flutter(presets.hu_zhou_2007(), speed_min="1"), "flutter.speed_min"),
+        (lambda: api.flutter(presets.hu_zhou_2007(), speed_max=[40.0]), "flutter.speed_max"),
+        (lambda: api.flutter(presets.hu_zhou_2007(), control=None), "control"),
+        (lambda: api.flutter("hu-zhou-2007"), "config"),
+        (lambda: api.sweep(presets.hu_zhou_2007(), "fast"), "speeds"),
+        (lambda: api.sweep(presets.hu_zhou_2007(), [1.0, 2.0], devices=1.5), "devices"),
+        (lambda: api.calibrate(presets.hu_zhou_2007_literal(), "12.5"), "target_speed"),
+        (
+            lambda: validate_module.validate(with_model(presets.goland(), n_strips=10**400)),
+            "model",
+        ),
+        (
+            lambda: validate_module.validate(
+                dataclasses.replace(
+                    presets.goland(), wing=dataclasses.replace(presets.goland().wing, mass=10**400)
+                )
+            ),
+            "wing.mass",
+        ),
+        (
+            lambda: validate_module.validate(
+                dataclasses.replace(
+                    presets.goland(),
+                    wing=dataclasses.replace(presets.goland().wing, mass={"a": 1}),
+                )
+            ),
+            "wing.mass",
+        ),
+    ],
+)
+def test_python_api_raises_value_error_naming_the_key(call, key):
+    with pytest.raises(ValueError) as info:
+        call()
+    assert str(info.value).startswith(key), str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_numpy_integers_are_accepted_where_integers_are_expected():
+    cfg = with_model(presets.hu_zhou_2007(), n_bending=np.int64(2), n_strips=np.int32(20))
+    assert type(cfg.model.n_bending) is int and type(cfg.model.n_strips) is int
+    assert validate_module.validate(cfg) is cfg
+
+
+def test_validated_vectors_cannot_change_behind_the_validator():
+    cfg = presets.hu_zhou_2007()
+    with pytest.raises(ValueError, match="read-only"):
+        cfg.dampers.positions[0] = 99.0
+
+
+# ------------------------------------------------------------------ layers
+
+
+def _imports(path: pathlib.Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            base = "." * node.level + (node.module or "")
+            out.add(base)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return out
+
+
+@pytest.mark.parametrize("layer", ["model", "devices", "control", "analysis", "design"])
+def test_numerics_do_not_import_the_configuration_layer(layer):
+    for path in (PACKAGE / layer).glob("*.py"):
+        for name in _imports(path):
+            assert "config" not in name and "api" not in name and "cli" not in name, (path, name)
+
+
+def test_plots_import_no_jax():
+    names = _imports(PACKAGE / "plots.py")
+    assert not any(n == "jax" or n.startswith("jax.") for n in names)
+    assert "matplotlib.pyplot" not in names
+
+
+def test_no_module_is_longer_than_450_lines():
+    for path in PACKAGE.rglob("*.py"):
+        assert len(path.read_text().splitlines()) <= 450, path
