@@ -136,11 +136,14 @@ def flutter(cfg: Config, control="none", *, speed_min=None, speed_max=None) -> F
     )
     f_status = FlutterStatus(int(cp.flutter_status))
     d_status = FlutterStatus(int(cp.divergence_status))
-    if f_status.is_failure or d_status.is_failure:
-        raise FloatingPointError(
-            f"{FlutterStatus.NON_FINITE.message} [{lo}, {hi}] m/s "
-            "(the state matrix is singular or overflows there)"
-        )
+    for status in (f_status, d_status):
+        if status == FlutterStatus.NON_FINITE:
+            raise FloatingPointError(
+                f"{status.message} [{lo}, {hi}] m/s (the state matrix is singular or "
+                "overflows there)"
+            )
+        if status.is_failure:
+            raise FloatingPointError(f"{status.message} in [{lo}, {hi}] m/s")
     found = f_status == FlutterStatus.FOUND
     return FlutterReport(
         control=control.name,

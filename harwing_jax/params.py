@@ -239,8 +239,8 @@ class FlutterSearch(eqx.Module):
     speed_min: float = setting("m/s", _POSITIVE)
     speed_max: float = setting("m/s", _POSITIVE)
     """Must exceed speed_min."""
-    n_speeds: int = setting("", Integer(3, 10000), default=200)
-    """Grid points of the bracketing scan before the refinement."""
+    n_speeds: int = setting("", Integer(3, 1000), default=20)
+    """Probes of the geometric grid that brackets the crossings before the refinement."""
 
 
 class Parameters(eqx.Module):

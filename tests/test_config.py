@@ -282,7 +282,7 @@ BAD_SETS = [
         "flutter.speed_max=0.5",
         "flutter.speed_max = 0.5 is invalid: must be > flutter.speed_min = 0.5 (m/s)",
     ),
-    ("flutter.n_speeds=2", "flutter.n_speeds = 2 is invalid: must be an integer in [3, 10000]"),
+    ("flutter.n_speeds=2", "flutter.n_speeds = 2 is invalid: must be an integer in [3, 1000]"),
     ("flutter.n_speeds=1e3", "flutter.n_speeds: expected an integer, got 1000.0"),
     ("wing.semispn=3", "wing.semispn: unknown key; did you mean wing.semispan?"),
     ("wing.density=1.0", "wing.density: unknown key; did you mean air.density?"),

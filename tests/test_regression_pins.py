@@ -3,6 +3,12 @@ and flutter-speed gradient, as the code of the commit named in the data file com
 
 These are this model's own numbers (the published benchmarks are checked elsewhere); they
 exist so that a reshaping of the code that should not change behaviour provably does not.
+
+Speeds and frequencies are compared at 1e-12. Gradients were identical to 1e-12 through the
+architecture change; the new flutter search (Newton on the tracked branch instead of a
+fixed bisection, and the scale-robust structural modes) moves the crossing by ~1e-14 and
+the left/right vectors behind the implicit gradient by ~1e-10, so gradients compare at 1e-9
+(the finite-difference checks in test_flutter.py hold them to 1e-5 independently).
 """
 
 import dataclasses
@@ -18,6 +24,7 @@ from harwing_jax.config import flat_float_keys, get_value
 
 PINS = json.loads((pathlib.Path(__file__).parent / "data" / "regression_pins.json").read_text())
 RTOL = 1e-12
+GRADIENT_RTOL = 1e-9
 
 
 def _flexible_aileron():
@@ -59,4 +66,4 @@ def test_pinned_flutter_point_and_gradient(case):
     for key in keys:
         value = float(np.asarray(get_value(grad, key)))
         # Zero-by-symmetry entries are roundoff: compare them against the largest entry.
-        assert _close(value, pin["gradient"][key], atol=1e-13 * scale), (key, value)
+        assert _close(value, pin["gradient"][key], GRADIENT_RTOL, 1e-13 * scale), (key, value)

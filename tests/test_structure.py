@@ -9,7 +9,6 @@ References used here and written independently of the library:
 - in-vacuo modes by scipy.linalg.eigh(K, M).
 """
 
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp

@@ -4,14 +4,18 @@ This module knows nothing of wings: a *system* is any pytree with a method
 ``state_matrix(speed) -> (n, n)``, such as :class:`~harwing_jax.control.ClosedLoop`.
 
 The flutter speed is the lowest speed at which an oscillatory eigenvalue crosses into
-Re > 0; divergence is the lowest at which a real eigenvalue does. Both are bracketed on one
-speed grid, refined by bisection to machine precision, and the flutter point is
-differentiated by the implicit function theorem on Re lambda(U, theta) = 0:
+Re > 0; divergence the lowest at which a real eigenvalue passes through zero (det As = 0). The
+search (:mod:`.search`) probes a geometric grid, refines the first crossing by Newton, and
+judges every eigenvalue against its own resolution (:mod:`.spectrum`), never against the
+rest of the spectrum. A crossing that float64 eigen-analysis cannot place to eight digits is
+reported as unresolved rather than found.
 
-    dU*/dtheta = -Re(w^H A_theta v) / Re(w^H A_U v),   (w^H v = 1)
+The flutter point is differentiated by the implicit function theorem on Re lambda(U, p) = 0:
+
+    dU*/dp = -Re(w^H A_p v) / Re(w^H A_U v),   (w^H v = 1)
 
 with the left and right eigenvectors w, v of the critical eigenvalue, so gradients cost one
-extra pair of matrix JVPs and never differentiate through the eigen-solver or the search.
+SVD and a pair of matrix JVPs and never differentiate through the eigen-solver or the search.
 """
 
 from __future__ import annotations
@@ -22,27 +26,20 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
-from jaxtyping import Array, Bool, Complex, Float, Int, PyTree
+from jaxtyping import Array, Bool, Float, Int, PyTree
 
-from .criteria import is_oscillatory
+from .search import (
+    divergence_candidates,
+    flutter_candidates,
+    geometric,
+    refine,
+)
+from .spectrum import noise, probes
 
-__all__ = [
-    "CriticalPoint",
-    "FlutterStatus",
-    "critical_point",
-    "divergence_margin",
-    "flutter_margin",
-]
+__all__ = ["CriticalPoint", "FlutterStatus", "critical_point", "RESOLVED_DIGITS"]
 
-# A crossing must rise above roundoff: Re(lambda) of a neutral mode is ~1e-16 |A| of noise.
-_NOISE = 1e-10
-# At a genuine crossing the critical eigenvalue's real part is zero to roundoff; a larger
-# residual means the margin jumped (an unstable real pair turning complex), not a crossing.
-_CROSSING_TOL = 1e-8
-# Fixed-count bisection halves the bracketing grid interval down to below machine precision
-# (2^-60 of it). A fixed count keeps it vmappable with no runtime error branch; optimistix's
-# Bisection also demands |f| < atol, which roundoff in Re(lambda) cannot always meet.
-_BISECTIONS = 60
+RESOLVED_DIGITS = 8
+"""A crossing is found only if float64 places it to this many significant digits."""
 
 
 class FlutterStatus(enum.IntEnum):
@@ -53,6 +50,8 @@ class FlutterStatus(enum.IntEnum):
     UNSTABLE_AT_MIN = 2
     NON_FINITE = 3
     NO_CROSSING = 4
+    UNRESOLVED = 5
+    NOT_CONVERGED = 6
 
     @property
     def message(self) -> str:
@@ -61,7 +60,7 @@ class FlutterStatus(enum.IntEnum):
     @property
     def is_failure(self) -> bool:
         """A numerical failure, as opposed to an answer such as "stable in range"."""
-        return self is FlutterStatus.NON_FINITE
+        return self in (FlutterStatus.NON_FINITE, FlutterStatus.NOT_CONVERGED)
 
 
 _MESSAGES = {
@@ -71,99 +70,14 @@ _MESSAGES = {
     FlutterStatus.NON_FINITE: "non-finite eigenvalues in the searched speed range",
     FlutterStatus.NO_CROSSING: "the largest oscillatory real part jumps through zero without a "
     "crossing (an unstable real pair turning complex), so no flutter point is defined",
+    FlutterStatus.UNRESOLVED: "float64 eigen-analysis cannot place the crossing to "
+    f"{RESOLVED_DIGITS} digits (the model's time scales span too many decades)",
+    FlutterStatus.NOT_CONVERGED: "the refinement of the crossing did not converge",
 }
-
-
-def flutter_margin(eigs: Complex[Array, " n"]) -> Float[Array, ""]:
-    """Largest real part among the oscillatory eigenvalues (1/s)."""
-    return jnp.max(jnp.where(is_oscillatory(eigs), eigs.real, -jnp.inf))
-
-
-def divergence_margin(eigs: Complex[Array, " n"]) -> Float[Array, ""]:
-    """Largest real part among the real eigenvalues (1/s)."""
-    return jnp.max(jnp.where(is_oscillatory(eigs), -jnp.inf, eigs.real))
 
 
 def _no_grad(tree: PyTree) -> PyTree:
     return jtu.tree_map(lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree)
-
-
-def _eigvals(system, speed):
-    return jnp.linalg.eigvals(system.state_matrix(speed))
-
-
-def _first_crossing(speeds, g, scale, finite):
-    """First grid interval [a, b] with g(a) < 0 <= g(b) (above the noise floor), and a
-    status."""
-    unstable = g > _NOISE * scale
-    crossing = unstable[1:] & ~unstable[:-1]
-    k = jnp.argmax(crossing)
-    status = jnp.where(
-        ~jnp.all(finite),
-        FlutterStatus.NON_FINITE,
-        jnp.where(
-            unstable[0],
-            FlutterStatus.UNSTABLE_AT_MIN,
-            jnp.where(jnp.any(crossing), FlutterStatus.FOUND, FlutterStatus.STABLE_IN_RANGE),
-        ),
-    )
-    return speeds[k], speeds[k + 1], status
-
-
-def _bracket(system, lo, hi, n_grid: int):
-    """One scan of the grid, bracketing the flutter and the divergence crossing together."""
-    speeds = jnp.linspace(lo, hi, n_grid)
-
-    def at(U):
-        eigs = _eigvals(system, U)
-        scale = 1.0 + jnp.max(jnp.abs(eigs))
-        finite = jnp.all(jnp.isfinite(eigs))
-        return flutter_margin(eigs), divergence_margin(eigs), finite, scale
-
-    gf, gd, finite, scale = jax.vmap(at)(speeds)
-    return (
-        _first_crossing(speeds, gf, scale, finite),
-        _first_crossing(speeds, gd, scale, finite),
-    )
-
-
-def _bisect(system, a, b, margin):
-    def body(_, ab):
-        a, b = ab
-        m = 0.5 * (a + b)
-        neg = margin(_eigvals(system, m)) < 0.0
-        return jnp.where(neg, m, a), jnp.where(neg, b, m)
-
-    a, b = jax.lax.fori_loop(0, _BISECTIONS, body, (a, b))
-    return 0.5 * (a + b)
-
-
-def _critical_index(eigs):
-    # The upper member (Im > 0) of the pair that crossed.
-    upper = is_oscillatory(eigs) & (eigs.imag > 0)
-    return jnp.argmax(jnp.where(upper, eigs.real, -jnp.inf))
-
-
-def _solve_crossing(system, a, b, bracketed):
-    """Bisected speed, its state matrix and critical eigenvalue, and whether it is genuine."""
-    U = _bisect(system, a, b, flutter_margin)
-    A = system.state_matrix(U)
-    eigs = jnp.linalg.eigvals(A)
-    lam = eigs[_critical_index(eigs)]
-    ok = (
-        bracketed
-        & is_oscillatory(lam)
-        & (jnp.abs(lam.real) <= _CROSSING_TOL * (1.0 + jnp.max(jnp.abs(eigs))))
-    )
-    return U, A, lam, ok
-
-
-@eqx.filter_custom_jvp
-def _refine(system, a, b, bracketed):
-    """Flutter speed (m/s) and frequency (rad/s) inside the bracket [a, b]; NaN (and NaN
-    tangents) unless ``bracketed`` and the bisection ends on a genuine crossing."""
-    U, _, lam, ok = _solve_crossing(system, a, b, bracketed)
-    return jnp.where(ok, U, jnp.nan), jnp.where(ok, lam.imag, jnp.nan)
 
 
 def _eigen_pair(A, lam):
@@ -173,29 +87,30 @@ def _eigen_pair(A, lam):
     return u[:, -1], jnp.conj(vh[-1])
 
 
-@_refine.def_jvp
-def _refine_jvp(primals, tangents):
-    system, a, b, bracketed = primals
+@eqx.filter_custom_jvp
+def _implicit(system, speed, lam):
+    """The flutter speed and frequency (rad/s) of a crossing found by the search, made
+    differentiable in ``system`` by the implicit function theorem (NaN in, NaN out)."""
+    return speed, lam.imag
+
+
+@_implicit.def_jvp
+def _implicit_jvp(primals, tangents):
+    system, speed, lam = primals
     t_system = tangents[0]
-    U, A, lam, ok = _solve_crossing(system, a, b, bracketed)
-    # Off a genuine crossing the outputs are NaN, and so are their tangents.
-    U = jnp.where(ok, U, jnp.nan)
-    omega = jnp.where(ok, lam.imag, jnp.nan)
+    A = system.state_matrix(speed)
     w, v = _eigen_pair(A, lam)
     scale = jnp.vdot(w, v)
 
     def rayleigh(dA):
         return jnp.vdot(w, dA @ v) / scale
 
-    dA_U = jax.jvp(system.state_matrix, (U,), (jnp.ones_like(U),))[1]
-    dlam_U = rayleigh(dA_U)
+    dlam_U = rayleigh(jax.jvp(system.state_matrix, (speed,), (jnp.ones_like(speed),))[1])
     if t_system is None:
-        return (U, omega), (jnp.zeros_like(U), jnp.zeros_like(omega))
-    dA_p = eqx.filter_jvp(lambda s: s.state_matrix(U), (system,), (t_system,))[1]
-    dlam_p = rayleigh(dA_p)
+        return (speed, lam.imag), (jnp.zeros_like(speed), jnp.zeros_like(speed))
+    dlam_p = rayleigh(eqx.filter_jvp(lambda s: s.state_matrix(speed), (system,), (t_system,))[1])
     dU = -dlam_p.real / dlam_U.real
-    domega = dlam_p.imag + dlam_U.imag * dU
-    return (U, omega), (dU, domega)
+    return (speed, lam.imag), (dU, dlam_p.imag + dlam_U.imag * dU)
 
 
 class CriticalPoint(eqx.Module):
@@ -206,45 +121,89 @@ class CriticalPoint(eqx.Module):
     flutter_frequency: Float[Array, ""]
     """rad/s at the flutter speed; NaN unless found. Differentiable."""
     flutter_status: Int[Array, ""]
+    flutter_uncertainty: Float[Array, ""]
+    """m/s: how far the eigen-solver's own error could move the flutter speed."""
     divergence_speed: Float[Array, ""]
     """m/s; NaN unless ``divergence_status`` is FOUND. Not differentiated (zero gradient)."""
     divergence_status: Int[Array, ""]
+    eigen_solves: Int[Array, ""]
+    """Eigenvalue problems solved by the whole search (two per probe)."""
 
     @property
     def found(self) -> Bool[Array, ""]:
         return self.flutter_status == FlutterStatus.FOUND
 
 
+def _status(start_unstable, finite, out, lo):
+    status = jnp.where(
+        out.exhausted,
+        FlutterStatus.STABLE_IN_RANGE,
+        jnp.where(
+            out.crossed,
+            jnp.where(out.genuine, FlutterStatus.FOUND, FlutterStatus.NO_CROSSING),
+            FlutterStatus.NOT_CONVERGED,
+        ),
+    )
+    # A crossing at the lowest speed itself means the system was unstable there.
+    at_min = out.genuine & (out.speed <= lo * (1.0 + 1e-12))
+    status = jnp.where(start_unstable | at_min, FlutterStatus.UNSTABLE_AT_MIN, status)
+    return jnp.where(finite, status, FlutterStatus.NON_FINITE)
+
+
 def critical_point(
     system: PyTree,
     speed_min: Float[Array, ""],
     speed_max: Float[Array, ""],
-    n_speeds: int = 200,
+    n_speeds: int = 20,
     *,
     throw: bool = False,
 ) -> CriticalPoint:
     """Flutter (oscillatory crossing) and divergence (real crossing) in [min, max] (m/s).
 
-    With ``throw`` a numerical failure (non-finite eigenvalues) raises at run time; without
-    it, as suits a batch, the statuses report it per member and the speeds are NaN.
+    ``n_speeds`` probes on a geometric grid bracket the crossings. With ``throw`` a numerical
+    failure raises at run time; without it, as suits a batch, the statuses report it per
+    member and the speeds are NaN.
     """
     lo = jnp.asarray(speed_min, float)
     hi = jnp.asarray(speed_max, float)
     frozen = _no_grad(system)
-    (a, b, f_status), (da, db, d_status) = _bracket(frozen, lo, hi, n_speeds)
-    bracketed = f_status == FlutterStatus.FOUND
-    U, omega = _refine(system, jax.lax.stop_gradient(a), jax.lax.stop_gradient(b), bracketed)
-    f_status = jnp.where(bracketed & jnp.isnan(U), FlutterStatus.NO_CROSSING, f_status)
-    diverges = d_status == FlutterStatus.FOUND
-    Ud = jax.lax.cond(
-        diverges, lambda: _bisect(frozen, da, db, divergence_margin), lambda: jnp.nan * da
+    grid = probes(frozen, geometric(lo, hi, n_speeds))
+    finite = jnp.all(jax.vmap(lambda p: p.finite)(grid))
+    at_lo = jax.tree.map(lambda x: x[0], grid)
+    upper_growing = jnp.any(at_lo.upper & at_lo.growing)
+    real_growing = jnp.any(at_lo.real & (at_lo.eigenvalues.real > 0) & at_lo.growing)
+
+    flut = refine(
+        frozen, flutter_candidates(grid), lambda p: p.upper, start=finite & ~upper_growing
     )
+    f_status = _status(upper_growing, finite, flut, lo)
+    # How far the eigen-solver's error in the critical eigenvalue moves the crossing.
+    slope = jnp.minimum(jnp.abs(flut.rate.real), jnp.abs(flut.slope))
+    uncertainty = noise(frozen, flut.speed, flut.eigenvalue) / slope
+    resolved = uncertainty <= 10.0 ** (-RESOLVED_DIGITS) * flut.speed
+    # A crossing placed too loosely, or a refinement that ran out of steps amid the noise,
+    # is beyond what float64 eigen-analysis can resolve.
+    vague = (f_status == FlutterStatus.FOUND) | (f_status == FlutterStatus.NOT_CONVERGED)
+    f_status = jnp.where(vague & ~resolved, FlutterStatus.UNRESOLVED, f_status)
+    found = f_status == FlutterStatus.FOUND
+    speed = jnp.where(found, flut.speed, jnp.nan)
+    lam = jnp.where(found, flut.eigenvalue, jnp.nan)
+    U, omega = _implicit(system, jax.lax.stop_gradient(speed), jax.lax.stop_gradient(lam))
+
+    div = refine(
+        frozen, divergence_candidates(grid), lambda p: p.real, start=finite & ~real_growing
+    )
+    d_status = _status(real_growing, finite, div, lo)
+    Ud = jnp.where(d_status == FlutterStatus.FOUND, div.speed, jnp.nan)
     if throw:
-        U = eqx.error_if(U, f_status == FlutterStatus.NON_FINITE, FlutterStatus.NON_FINITE.message)
+        U = eqx.error_if(U, ~finite, FlutterStatus.NON_FINITE.message)
+    solves = 2 * (n_speeds + flut.probes + div.probes) + 3
     return CriticalPoint(
         flutter_speed=U,
         flutter_frequency=omega,
         flutter_status=f_status,
-        divergence_speed=Ud,
+        flutter_uncertainty=jnp.where(found, uncertainty, jnp.nan),
+        divergence_speed=jax.lax.stop_gradient(Ud),
         divergence_status=d_status,
+        eigen_solves=solves,
     )

@@ -171,22 +171,47 @@ def _integrals(wing: Wing, model: Model) -> tuple[Array, Array]:
     return M, K
 
 
-def _safe_sqrt(x: Array, floor: Array) -> Array:
-    # A rigid (zero-stiffness) aileron mode has eigenvalue ~ roundoff: give it exactly zero
-    # frequency and a zero gradient instead of the infinite slope of sqrt at 0.
-    pos = x > floor
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+def _modes(M: Array, K: Array) -> tuple[Array, Array]:
+    """In-vacuo frequencies (rad/s, ascending) and mass-normalised modes of
+    K phi = omega^2 M phi, to relative accuracy however many decades the stiffnesses span.
+
+    A symmetric eigen-solver has absolute errors of about eps times the largest eigenvalue,
+    so next to one very stiff coordinate the soft modes of M^-1/2 K M^-1/2 would lose every
+    digit (and their modal damping with them). The shifted compliance form
+    L^-1 M L^-T, L L^T = K + sigma M, has eigenvalues 1/(omega^2 + sigma): the soft modes
+    are its largest and come out to relative accuracy, a rigid mode is finite (1/sigma), and
+    a very stiff mode is a tiny eigenvalue whose vector is still accurate because its gap to
+    the others is the whole spectrum. Each omega^2 is then the Rayleigh quotient of its
+    mode, accurate to second order in the mode, stiff modes included.
+
+    sigma only conditions the solve (the modes do not depend on it): the median of the
+    coordinates' own K_ii / M_ii, which neither a very stiff nor a nearly rigid coordinate
+    can drag away. A coordinate whose K row is exactly zero (the aileron shape psi_1 = 1
+    without a hinge spring) is rigid: as many modes as there are such coordinates, the
+    lowest, get exactly zero frequency, with a zero derivative rather than the infinite
+    slope of sqrt at 0.
+    """
+    rigid = jnp.all(K == 0.0, axis=1)
+    ratio = jnp.diag(K) / jnp.diag(M)
+    sigma = jax.lax.stop_gradient(jnp.nanmedian(jnp.where(rigid, jnp.nan, ratio)))
+    L = jnp.linalg.cholesky(K + sigma * M)
+    solve = jax.scipy.linalg.solve_triangular
+    C = solve(L, solve(L, M, lower=True).T, lower=True).T
+    _, psi = jnp.linalg.eigh(0.5 * (C + C.T))
+    Phi = solve(L.T, psi, lower=False)
+    Phi = Phi / jnp.sqrt(jnp.einsum("im,ij,jm->m", Phi, M, Phi))[None, :]
+    omega2 = jnp.einsum("im,ij,jm->m", Phi, K, Phi)
+    order = jnp.argsort(omega2)
+    omega2, Phi = omega2[order], Phi[:, order]
+    is_rigid = jnp.arange(M.shape[0]) < jnp.sum(rigid)
+    flexible = jnp.where(is_rigid, 1.0, jnp.maximum(omega2, 0.0))
+    return jnp.where(is_rigid, 0.0, jnp.sqrt(flexible)), Phi
 
 
 def structural_model(wing: Wing, model: Model) -> StructuralModel:
     """Mass, stiffness and modal damping C_s = M Phi diag(2 xi_j omega_j) Phi^T M (SPEC 2)."""
     M, K = _integrals(wing, model)
-    L = jnp.linalg.cholesky(M)
-    Linv = jax.scipy.linalg.solve_triangular(L, jnp.eye(M.shape[0]), lower=True)
-    Kt = Linv @ K @ Linv.T
-    ev, U = jnp.linalg.eigh(0.5 * (Kt + Kt.T))
-    Phi = Linv.T @ U
-    omega = _safe_sqrt(ev, 1e-12 * jnp.max(jnp.abs(ev)))
+    omega, Phi = _modes(M, K)
     fam = jnp.asarray(family_index(model))
     # Kinetic energy of each family in each mode, from the diagonal blocks of M.
     onehot = jax.nn.one_hot(fam, 3)  # (n_dof, 3)
