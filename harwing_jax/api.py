@@ -1,11 +1,11 @@
-"""The configuration-level API: validate once in Python, then one jitted core.
+"""The configuration-level API: validate once in Python, then one jitted core per command.
 
 Each function takes a :class:`~harwing_jax.params.Config` and a control scheme (an
 :class:`~harwing_jax.control.AbstractControl`, or its interface name), checks both once,
-resolves the search range (the preset's, unless overridden), builds the closed loop and
-hands it to the analyses of :mod:`harwing_jax.analysis`, which know only linear systems.
-Errors name configuration keys (``flutter.speed_min``) or argument names (``devices``);
-the command line adds its flag names.
+resolves the search (the preset's range unless overridden, and its grid), checks that the
+work fits in memory, builds the closed loop and hands it to :mod:`harwing_jax.analysis`,
+which knows only linear systems. Errors name configuration keys (``flutter.speed_min``) or
+argument names (``devices``); the command line adds its flag names.
 """
 
 from __future__ import annotations
@@ -22,22 +22,36 @@ import numpy as np
 import optimistix as optx
 
 from .analysis import CriticalPoint, FlutterStatus, Sweep, critical_point, track_modes
+from .analysis.flutter import DIVERGENCE_MESSAGES
 from .analysis.sweep import eigenvalues_over
 from .config import check_speed_range, validate
 from .control import AbstractControl, ClosedLoop, closed_loop, control_named
 from .design import calibrate_stiffness
 from .params import Config, Parameters, scale_stiffness
+from .resources import check_memory, grid_size, sweep_chunk
 
 __all__ = [
     "Calibration",
     "FlutterReport",
+    "Search",
     "calibrate",
     "flutter",
     "flutter_point",
     "flutter_speed_gradient",
+    "report",
+    "search",
     "sweep",
     "system",
 ]
+
+
+@dataclasses.dataclass(frozen=True)
+class Search:
+    """A resolved flutter search: the range (m/s) and the probes of its grid."""
+
+    speed_min: float
+    speed_max: float
+    n_speeds: int
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +67,8 @@ class FlutterReport:
     divergence_reason: str
     speed_min: float
     speed_max: float
+    flutter_speed_uncertainty_m_s: float | None = None
+    eigen_solves: int | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -61,9 +77,11 @@ class FlutterReport:
             "reason": self.reason,
             "flutter_speed_m_s": self.flutter_speed_m_s,
             "flutter_frequency_hz": self.flutter_frequency_hz,
+            "flutter_speed_uncertainty_m_s": self.flutter_speed_uncertainty_m_s,
             "divergence_speed_m_s": self.divergence_speed_m_s,
             "divergence_reason": self.divergence_reason,
             "speed_range_m_s": [self.speed_min, self.speed_max],
+            "eigen_solves": self.eigen_solves,
         }
 
 
@@ -93,15 +111,47 @@ def _prepare(cfg: Config, control) -> AbstractControl:
     return control
 
 
-def _search_range(cfg: Config, speed_min, speed_max) -> tuple[float, float]:
+def search(cfg: Config, speed_min=None, speed_max=None) -> Search:
+    """The search of ``cfg`` (its ``flutter`` settings unless overridden), checked."""
     lo = cfg.flutter.speed_min if speed_min is None else speed_min
     hi = cfg.flutter.speed_max if speed_max is None else speed_max
-    return check_speed_range(lo, hi)
+    lo, hi = check_speed_range(lo, hi)
+    return Search(lo, hi, grid_size(cfg.flutter.n_speeds, lo, hi))
+
+
+def _states(cfg: Config, control: AbstractControl) -> int:
+    m = cfg.model
+    return 2 * m.n_dof + 2 * m.n_strips + control.extra_states(cfg.parameters)
 
 
 @eqx.filter_jit
-def _critical_point(parameters, control, lo, hi, n_speeds: int) -> CriticalPoint:
-    return critical_point(closed_loop(parameters, control), lo, hi, n_speeds)
+def _analyse(parameters, control, lo, hi, n_speeds: int, gradient: bool):
+    """The whole flutter command as one compiled program: the critical point and, if asked,
+    the gradient of the flutter speed (the search runs once for both)."""
+
+    def speed(p):
+        cp = critical_point(closed_loop(p, control), lo, hi, n_speeds)
+        return cp.flutter_speed, cp
+
+    if not gradient:
+        return speed(parameters)[1], None
+    (_, cp), grad = eqx.filter_value_and_grad(speed, has_aux=True)(parameters)
+    return cp, grad
+
+
+def _run(cfg, control, speed_min, speed_max, gradient):
+    control = _prepare(cfg, control)
+    s = search(cfg, speed_min, speed_max)
+    check_memory(_states(cfg, control), probes=1, what="the flutter search")
+    cp, grad = _analyse(
+        _arrays(cfg.parameters),
+        control,
+        jnp.asarray(s.speed_min),
+        jnp.asarray(s.speed_max),
+        s.n_speeds,
+        gradient,
+    )
+    return control, s, cp, grad
 
 
 def system(cfg: Config, control="none") -> ClosedLoop:
@@ -118,35 +168,24 @@ def flutter_point(cfg: Config, control="none", *, speed_min=None, speed_max=None
 
     ``speed_min``/``speed_max`` default to the preset's search range ``cfg.flutter``.
     """
-    control = _prepare(cfg, control)
-    lo, hi = _search_range(cfg, speed_min, speed_max)
-    return _critical_point(
-        _arrays(cfg.parameters), control, jnp.asarray(lo), jnp.asarray(hi), cfg.flutter.n_speeds
-    )
+    return _run(cfg, control, speed_min, speed_max, False)[2]
 
 
-def flutter(cfg: Config, control="none", *, speed_min=None, speed_max=None) -> FlutterReport:
-    """Flutter and divergence speeds of a configuration, as plain numbers.
-
-    Raises FloatingPointError on a numerical failure (non-finite eigenvalues)."""
-    control = _prepare(cfg, control)
-    lo, hi = _search_range(cfg, speed_min, speed_max)
-    cp = _critical_point(
-        _arrays(cfg.parameters), control, jnp.asarray(lo), jnp.asarray(hi), cfg.flutter.n_speeds
-    )
+def report(cp: CriticalPoint, control_name: str, s: Search) -> FlutterReport:
+    """A critical point as plain numbers; FloatingPointError on a numerical failure."""
     f_status = FlutterStatus(int(cp.flutter_status))
     d_status = FlutterStatus(int(cp.divergence_status))
     for status in (f_status, d_status):
         if status == FlutterStatus.NON_FINITE:
             raise FloatingPointError(
-                f"{status.message} [{lo}, {hi}] m/s (the state matrix is singular or "
-                "overflows there)"
+                f"{status.message} [{s.speed_min}, {s.speed_max}] m/s (the state matrix is "
+                "singular or overflows there)"
             )
         if status.is_failure:
-            raise FloatingPointError(f"{status.message} in [{lo}, {hi}] m/s")
+            raise FloatingPointError(f"{status.message} in [{s.speed_min}, {s.speed_max}] m/s")
     found = f_status == FlutterStatus.FOUND
     return FlutterReport(
-        control=control.name,
+        control=control_name,
         flutter_speed_m_s=float(cp.flutter_speed) if found else None,
         flutter_frequency_hz=float(cp.flutter_frequency) / (2 * math.pi) if found else None,
         divergence_speed_m_s=(
@@ -154,26 +193,34 @@ def flutter(cfg: Config, control="none", *, speed_min=None, speed_max=None) -> F
         ),
         found=bool(found),
         reason=f_status.message,
-        divergence_reason=d_status.message,
-        speed_min=lo,
-        speed_max=hi,
+        divergence_reason=DIVERGENCE_MESSAGES[d_status],
+        speed_min=s.speed_min,
+        speed_max=s.speed_max,
+        flutter_speed_uncertainty_m_s=float(cp.flutter_uncertainty) if found else None,
+        eigen_solves=int(cp.eigen_solves),
     )
 
 
-@eqx.filter_jit
-def _speed_gradient(parameters, control, lo, hi, n_speeds: int):
-    return eqx.filter_value_and_grad(
-        lambda p: _critical_point(p, control, lo, hi, n_speeds).flutter_speed
-    )(parameters)
+def flutter(cfg: Config, control="none", *, speed_min=None, speed_max=None) -> FlutterReport:
+    """Flutter and divergence speeds of a configuration, as plain numbers.
+
+    Raises FloatingPointError on a numerical failure (non-finite eigenvalues, or a
+    refinement that did not converge)."""
+    control, s, cp, _ = _run(cfg, control, speed_min, speed_max, False)
+    return report(cp, control.name, s)
+
+
+def flutter_with_gradient(cfg: Config, control="none", *, speed_min=None, speed_max=None):
+    """(report, gradient): the flutter report and d(flutter speed)/d(parameters) as a
+    Parameters-shaped pytree (NaN where no flutter point is found), from one program."""
+    control, s, cp, grad = _run(cfg, control, speed_min, speed_max, True)
+    return report(cp, control.name, s), grad
 
 
 def flutter_speed_gradient(cfg: Config, control="none", *, speed_min=None, speed_max=None):
     """Flutter speed (m/s) and its exact (implicit) gradient, a Parameters-shaped pytree."""
-    control = _prepare(cfg, control)
-    lo, hi = _search_range(cfg, speed_min, speed_max)
-    return _speed_gradient(
-        _arrays(cfg.parameters), control, jnp.asarray(lo), jnp.asarray(hi), cfg.flutter.n_speeds
-    )
+    _, _, cp, grad = _run(cfg, control, speed_min, speed_max, True)
+    return cp.flutter_speed, grad
 
 
 def _check_target_speed(target_speed) -> float:
@@ -201,7 +248,16 @@ def calibrate(cfg: Config, target_speed: float, control="none") -> Calibration:
             f"{base.speed_max}] m/s ({base.reason}); widen flutter.speed_min/speed_max"
         )
     guess = (target / base.flutter_speed_m_s) ** 2
+    # F moves every frequency by sqrt(F); a factor beyond 1e+-30 leaves float64's range for
+    # the stiffness products long before it means anything physical.
+    if not 1e-30 < guess < 1e30:
+        raise ValueError(
+            f"target_speed = {target!r} is invalid: it needs the stiffnesses times {guess:.3g} "
+            f"(the base flutters at {base.flutter_speed_m_s:.6g} m/s); allowed factors lie in "
+            "(1e-30, 1e30)"
+        )
     control = control_named(control)
+    s = search(cfg)
     F, result, steps = _calibrate(
         _arrays(cfg.parameters),
         control,
@@ -209,17 +265,19 @@ def calibrate(cfg: Config, target_speed: float, control="none") -> Calibration:
         jnp.asarray(guess),
         jnp.asarray(base.speed_min),
         jnp.asarray(base.speed_max),
-        cfg.flutter.n_speeds,
+        s.n_speeds,
     )
     if result != optx.RESULTS.successful:
-        raise FloatingPointError(f"calibrate: Newton did not converge ({result})")
+        raise FloatingPointError(
+            f"calibrate: Newton on the stiffness factor did not converge from {guess:.6g}"
+        )
     F = float(F)
-    s = F**0.5
+    r = F**0.5
     check = flutter(
         scale_stiffness(cfg, F),
         control,
-        speed_min=base.speed_min * s,
-        speed_max=base.speed_max * s,
+        speed_min=base.speed_min * r,
+        speed_max=base.speed_max * r,
     )
     return Calibration(
         factor=F,
@@ -256,33 +314,45 @@ def _check_speeds(speeds) -> np.ndarray:
     return speeds
 
 
-_eigenvalues_over = eqx.filter_jit(eigenvalues_over)
+@eqx.filter_jit
+def _eigenvalues_chunked(system, speeds, chunk: int):
+    return jax.lax.map(lambda U: eigenvalues_over(system, U[None])[0], speeds, batch_size=chunk)
+
+
 _track = jax.jit(track_modes)
 
 
 def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
     """Tracked eigenvalues of ``cfg`` closed by ``control`` at each speed (m/s).
 
-    With ``devices`` > 1 the speed grid is sharded across that many JAX devices (padded to
-    a multiple of them); the eigen-solves are independent, so XLA partitions the vmap.
+    The eigen-solves run in chunks, so memory grows with the number of speeds only through
+    the eigenvalues kept. With ``devices`` > 1 the speed grid is sharded across that many
+    JAX devices (padded to a multiple of them), each solving its share.
     """
     control = _prepare(cfg, control)
     speeds = _check_speeds(speeds)
     devices = _check_devices(devices)
     n = speeds.shape[0]
+    n_states = _states(cfg, control)
+    check_memory(n_states, probes=n, what=f"a sweep of {n} speeds", eigenvalues_only=True)
     grid = jnp.asarray(speeds)
+    # The system is assembled unsharded: only the eigen-solves are spread over devices (the
+    # replicated assembly inside a sharded program deadlocked on multi-device CPU).
+    loop = _closed_loop(_arrays(cfg.parameters), control)
     if devices > 1:
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         grid = jnp.concatenate([grid, jnp.full(((-n) % devices,), speeds[-1])])
         mesh = Mesh(jax.devices()[:devices], ("speed",))
         grid = jax.device_put(grid, NamedSharding(mesh, PartitionSpec("speed")))
-    # The system is assembled unsharded: only the eigen-solves are spread over devices (the
-    # replicated assembly inside a sharded program deadlocked on multi-device CPU).
-    loop = _closed_loop(_arrays(cfg.parameters), control)
-    eigs = jax.device_get(_eigenvalues_over(loop, grid))[:n]
+        eigs = jax.device_get(_eigenvalues_sharded(loop, grid))[:n]
+    else:
+        eigs = jax.device_get(_eigenvalues_chunked(loop, grid, sweep_chunk(n_states)))
     if not np.all(np.isfinite(eigs)):
         raise FloatingPointError(
             "sweep: non-finite eigenvalues (singular or overflowing state matrix)"
         )
     return Sweep(speeds=jnp.asarray(speeds), eigenvalues=_track(jnp.asarray(eigs)))
+
+
+_eigenvalues_sharded = eqx.filter_jit(eigenvalues_over)

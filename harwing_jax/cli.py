@@ -171,20 +171,21 @@ def _write(out, cfg, result, **arrays) -> None:
 
 
 def cmd_flutter(args) -> dict:
-    from .api import flutter, flutter_speed_gradient
+    from .api import flutter, flutter_with_gradient
     from .config import flat_float_keys, get_value
 
     cfg = _load(args)
-    rep = flutter(cfg, args.control)
+    if args.gradient:
+        rep, grad = flutter_with_gradient(cfg, args.control)
+    else:
+        rep, grad = flutter(cfg, args.control), None
     result = {"preset": cfg.name, **rep.to_dict(), **_design(cfg)}
     if args.gradient:
-        if not rep.found:
-            result["gradient"] = None
-        else:
-            _, grad = flutter_speed_gradient(cfg, args.control)
-            result["gradient"] = {
-                k: float(np.asarray(get_value(grad, k))) for k in flat_float_keys(cfg)
-            }
+        result["gradient"] = (
+            {k: float(np.asarray(get_value(grad, k))) for k in flat_float_keys(cfg)}
+            if rep.found
+            else None
+        )
     if args.out:
         _write(args.out, cfg, result)
     return result

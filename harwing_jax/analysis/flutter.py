@@ -33,10 +33,17 @@ from .search import (
     flutter_candidates,
     geometric,
     refine,
+    refine_determinant,
 )
-from .spectrum import noise, probes
+from .spectrum import noise, probe, probes
 
-__all__ = ["CriticalPoint", "FlutterStatus", "critical_point", "RESOLVED_DIGITS"]
+__all__ = [
+    "DIVERGENCE_MESSAGES",
+    "RESOLVED_DIGITS",
+    "CriticalPoint",
+    "FlutterStatus",
+    "critical_point",
+]
 
 RESOLVED_DIGITS = 8
 """A crossing is found only if float64 places it to this many significant digits."""
@@ -73,6 +80,11 @@ _MESSAGES = {
     FlutterStatus.UNRESOLVED: "float64 eigen-analysis cannot place the crossing to "
     f"{RESOLVED_DIGITS} digits (the model's time scales span too many decades)",
     FlutterStatus.NOT_CONVERGED: "the refinement of the crossing did not converge",
+}
+DIVERGENCE_MESSAGES = {
+    **_MESSAGES,
+    FlutterStatus.NO_CROSSING: "a real root passes through zero from above (a static "
+    "instability ending, not starting), so no divergence speed is defined",
 }
 
 
@@ -127,7 +139,8 @@ class CriticalPoint(eqx.Module):
     """m/s; NaN unless ``divergence_status`` is FOUND. Not differentiated (zero gradient)."""
     divergence_status: Int[Array, ""]
     eigen_solves: Int[Array, ""]
-    """Eigenvalue problems solved by the whole search (two per probe)."""
+    """Eigenvalue problems solved by the whole search (two per probe; the divergence
+    refinement takes determinants, LU factorisations, instead)."""
 
     @property
     def found(self) -> Bool[Array, ""]:
@@ -179,7 +192,10 @@ def critical_point(
     f_status = _status(upper_growing, finite, flut, lo)
     # How far the eigen-solver's error in the critical eigenvalue moves the crossing.
     slope = jnp.minimum(jnp.abs(flut.rate.real), jnp.abs(flut.slope))
-    uncertainty = noise(frozen, flut.speed, flut.eigenvalue) / slope
+    spread = jax.lax.cond(
+        flut.probes > 0, noise, lambda *_: jnp.array(jnp.inf), frozen, flut.speed, flut.eigenvalue
+    )
+    uncertainty = spread / slope
     resolved = uncertainty <= 10.0 ** (-RESOLVED_DIGITS) * flut.speed
     # A crossing placed too loosely, or a refinement that ran out of steps amid the noise,
     # is beyond what float64 eigen-analysis can resolve.
@@ -190,14 +206,30 @@ def critical_point(
     lam = jnp.where(found, flut.eigenvalue, jnp.nan)
     U, omega = _implicit(system, jax.lax.stop_gradient(speed), jax.lax.stop_gradient(lam))
 
-    div = refine(
-        frozen, divergence_candidates(grid), lambda p: p.real, start=finite & ~real_growing
+    div = refine_determinant(frozen, divergence_candidates(grid), start=finite & ~real_growing)
+    d_status = jnp.where(
+        div.exhausted,
+        FlutterStatus.STABLE_IN_RANGE,
+        jnp.where(div.converged, FlutterStatus.FOUND, FlutterStatus.NOT_CONVERGED),
     )
-    d_status = _status(real_growing, finite, div, lo)
+
+    # The determinant vanishes whichever way the real root passes zero; only an upward
+    # passage starts a divergence (one probe at the root says which way it went).
+    def direction(u):
+        at_root = probe(frozen, u)
+        k = jnp.argmin(jnp.where(at_root.real, jnp.abs(at_root.eigenvalues), jnp.inf))
+        return at_root.rates[k].real > 0
+
+    upward = jax.lax.cond(div.converged, direction, lambda u: jnp.array(False), div.speed)
+    d_status = jnp.where(
+        (d_status == FlutterStatus.FOUND) & ~upward, FlutterStatus.NO_CROSSING, d_status
+    )
+    d_status = jnp.where(real_growing, FlutterStatus.UNSTABLE_AT_MIN, d_status)
+    d_status = jnp.where(finite, d_status, FlutterStatus.NON_FINITE)
     Ud = jnp.where(d_status == FlutterStatus.FOUND, div.speed, jnp.nan)
     if throw:
         U = eqx.error_if(U, ~finite, FlutterStatus.NON_FINITE.message)
-    solves = 2 * (n_speeds + flut.probes + div.probes) + 3
+    solves = 2 * (n_speeds + flut.probes) + 3 * (flut.probes > 0) + 2 * div.converged
     return CriticalPoint(
         flutter_speed=U,
         flutter_frequency=omega,

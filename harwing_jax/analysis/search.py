@@ -31,7 +31,14 @@ from jaxtyping import Array, Bool, Complex, Float, Int, PyTree
 from .criteria import RESOLUTION_FACTOR
 from .spectrum import Probe, probe
 
-__all__ = ["Candidates", "divergence_candidates", "flutter_candidates", "geometric", "refine"]
+__all__ = [
+    "Candidates",
+    "divergence_candidates",
+    "flutter_candidates",
+    "geometric",
+    "refine",
+    "refine_determinant",
+]
 
 NONE, CROSSING, HUMP = 0, 1, 2
 _TOL = 1e-12
@@ -148,25 +155,19 @@ def _flutter_interval(p0: Probe, p1: Probe):
 
 
 def _divergence_interval(p0: Probe, p1: Probe):
-    h = p1.speed - p0.speed
-
     def counts(p):
         r = p.real
-        lam = p.eigenvalues.real
-        positive = r & (lam > RESOLUTION_FACTOR * p.resolution)
+        positive = r & (p.eigenvalues.real > RESOLUTION_FACTOR * p.resolution)
+        # Neutral real roots (within their resolution of zero) count as negative, so that
+        # roundoff flipping a near-zero pair does not read as a crossing.
         return jnp.sum(r & ~positive) % 2, jnp.sum(positive)
 
     (par0, pos0), (par1, pos1) = counts(p0), counts(p1)
+    # A real root passing through zero flips the parity of the negative ones; a complex pair
+    # splitting into two real roots of one sign does not.
     onset = (par0 != par1) & (pos1 > pos0)
-    # The real eigenvalues nearest zero at each end are the one that passed through it.
-    score0 = jnp.where(p0.real, jnp.abs(p0.eigenvalues), jnp.inf)
-    score1 = jnp.where(p1.real & (p1.eigenvalues.real > 0), jnp.abs(p1.eigenvalues), jnp.inf)
-    i, j = jnp.argmin(score0), jnp.argmin(score1)
-    la, dla = p0.eigenvalues[i], p0.rates[i]
-    lb, dlb = p1.eigenvalues[j], p1.rates[j]
-    t = _hermite_root(la.real, h * dla.real, lb.real, h * dlb.real)
-    kind = jnp.where(onset, CROSSING, NONE)
-    return kind, jnp.where(onset, t, 0.0), la, dla, lb, dlb
+    zero = jnp.zeros((), dtype=complex)
+    return jnp.where(onset, CROSSING, NONE), jnp.zeros(()), zero, zero, zero, zero
 
 
 def _candidates(grid: Probe, interval) -> Candidates:
@@ -341,4 +342,77 @@ def refine(
         genuine=final["genuine"],
         exhausted=final["exhausted"],
         probes=final["n"],
+    )
+
+
+class DetOutcome(eqx.Module):
+    speed: Float[Array, ""]
+    converged: Bool[Array, ""]
+    exhausted: Bool[Array, ""]
+    """No candidate interval."""
+    solves: Int[Array, ""]
+    """LU factorisations (no eigen-solves)."""
+
+
+def refine_determinant(
+    system: PyTree, cands: Candidates, *, start: Bool[Array, ""], max_steps: int = 100
+) -> DetOutcome:
+    """Divergence: the root of det As(U) in the first candidate interval, by the Illinois
+    method on det As(U) / |det As(a)| (log-determinants, so nothing overflows). A real
+    eigenvalue passing through zero is exactly a sign change of the determinant, and a
+    determinant costs one LU factorisation, not an eigen-solve."""
+    m = cands.kind.shape[0]
+    c = jnp.min(jnp.where(cands.kind > NONE, jnp.arange(m), m))
+    none = c >= m
+    c = jnp.minimum(c, m - 1)
+    a, b = cands.a[c], cands.b[c]
+
+    def logdet(u):
+        sign, log = jnp.linalg.slogdet(system.state_matrix(u))
+        return sign, log
+
+    sa, la = logdet(a)
+    sb, lb = logdet(b)
+    a0, b0 = a, b
+
+    def value(u):
+        # det / exp(chord of log|det|): +-1 at the ends, linear through the root, O(1) in
+        # between, however many decades |det| itself spans across the interval.
+        sign, log = logdet(u)
+        chord = la + (u - a0) / (b0 - a0) * (lb - la)
+        return sign * jnp.exp(jnp.clip(log - chord, -600.0, 600.0))
+
+    fa, fb = sa * 1.0, sb * 1.0
+    straddle = fa * fb < 0
+
+    def body(s):
+        a, b, fa, fb, side, n = s["a"], s["b"], s["fa"], s["fb"], s["side"], s["n"]
+        u = (a * fb - b * fa) / (fb - fa)
+        u = jnp.where((u > a) & (u < b), u, 0.5 * (a + b))
+        f = value(u)
+        left = f * fa > 0  # the root lies in [u, b]
+        # Illinois: halve the value kept twice in a row, so the bracket shrinks from both ends.
+        fb_new = jnp.where(left & (side == 1), 0.5 * fb, fb)
+        fa_new = jnp.where(~left & (side == -1), 0.5 * fa, fa)
+        out = dict(
+            a=jnp.where(left, u, a),
+            b=jnp.where(left, b, u),
+            fa=jnp.where(left, f, fa_new),
+            fb=jnp.where(left, fb_new, f),
+            side=jnp.where(left, 1, -1),
+            n=n + 1,
+        )
+        out["ok"] = (out["b"] - out["a"] <= _TOL * out["b"]) | (f == 0)
+        out["u"] = jnp.where(f == 0, u, 0.5 * (out["a"] + out["b"]))
+        out["done"] = out["ok"] | (n + 1 >= max_steps)
+        return out
+
+    state = dict(a=a, b=b, fa=fa, fb=fb, side=jnp.asarray(0), n=jnp.asarray(0))
+    state.update(ok=jnp.asarray(False), u=0.5 * (a + b), done=none | ~start | ~straddle)
+    final = jax.lax.while_loop(lambda s: ~s["done"], body, state)
+    return DetOutcome(
+        speed=final["u"],
+        converged=final["ok"] & straddle & ~none,
+        exhausted=none,
+        solves=final["n"] + 2,
     )

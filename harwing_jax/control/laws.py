@@ -52,6 +52,10 @@ class AbstractControl(eqx.Module):
                 f"dampers.positions is empty: control {self.name!r} needs at least one damper"
             )
 
+    def extra_states(self, parameters: Parameters) -> int:
+        """States the scheme adds to the plant's (controller and device states)."""
+        return 0
+
     @abc.abstractmethod
     def build(self, parameters: Parameters, plant: Plant) -> ClosedLoop:
         """The closed loop around ``plant`` (assembled from ``parameters``)."""
