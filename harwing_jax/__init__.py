@@ -2,7 +2,21 @@
 
 Float64 is required: call ``jax.config.update("jax_enable_x64", True)`` before use (the
 ``harwing`` command, the tests and the studies do); importing the package does not.
+
+Importing the package does one thing to the process: unless ``XLA_FLAGS`` already says
+otherwise, it asks XLA for a single-threaded intra-op pool on the CPU
+(``--xla_cpu_multi_thread_eigen=false``). With the default pool, batched LAPACK calls in
+concurrently running parts of one program (a vmapped flutter search does this) wait on each
+other's threads and deadlock on small machines; the matrices here are too small for that
+pool to pay anyway. It takes effect only if JAX has not started its CPU backend yet.
 """
+
+import os as _os
+
+if "xla_cpu_multi_thread_eigen" not in _os.environ.get("XLA_FLAGS", ""):
+    _os.environ["XLA_FLAGS"] = (
+        _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
+    ).strip()
 
 from . import analysis as analysis
 from . import api as api

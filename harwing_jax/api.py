@@ -27,6 +27,8 @@ from .analysis.sweep import eigenvalues_over
 from .config import check_speed_range, validate
 from .control import AbstractControl, ClosedLoop, closed_loop, control_named
 from .design import calibrate_stiffness
+from .model import compact_lag
+from .model.aerodynamics import JONES_POLES
 from .params import Config, Parameters, scale_stiffness
 from .resources import check_memory, grid_size, sweep_chunk
 
@@ -100,8 +102,12 @@ class Calibration:
 
 
 def _arrays(parameters: Parameters) -> Parameters:
-    """Every float leaf a float64 JAX array, so that new values reuse the compiled core."""
-    return jtu.tree_map(lambda x: jnp.asarray(x, dtype=float), parameters)
+    """Every float leaf a float64 array (a traced argument of the compiled core, so new
+    values reuse it). NumPy arrays, because making 30 JAX arrays costs more than a search;
+    tracers (under a user's transformation) pass through."""
+    return jtu.tree_map(
+        lambda x: x if isinstance(x, jax.Array) else np.asarray(x, dtype=np.float64), parameters
+    )
 
 
 def _prepare(cfg: Config, control) -> AbstractControl:
@@ -119,9 +125,10 @@ def search(cfg: Config, speed_min=None, speed_max=None) -> Search:
     return Search(lo, hi, grid_size(cfg.flutter.n_speeds, lo, hi))
 
 
-def _states(cfg: Config, control: AbstractControl) -> int:
+def _states(cfg: Config, control: AbstractControl, lag: str = "strips") -> int:
     m = cfg.model
-    return 2 * m.n_dof + 2 * m.n_strips + control.extra_states(cfg.parameters)
+    n_lag = 2 * (m.n_strips if lag == "strips" else m.n_dof)
+    return 2 * m.n_dof + n_lag + control.extra_states(cfg.parameters)
 
 
 @eqx.filter_jit
@@ -129,8 +136,12 @@ def _analyse(parameters, control, lo, hi, n_speeds: int, gradient: bool):
     """The whole flutter command as one compiled program: the critical point and, if asked,
     the gradient of the flutter speed (the search runs once for both)."""
 
+    # The analyses need only the eigenvalues that can cross: the modal lag states give all
+    # of those from a much smaller matrix (see harwing_jax.model.aeroelastic).
+    lag = compact_lag(parameters.model)
+
     def speed(p):
-        cp = critical_point(closed_loop(p, control), lo, hi, n_speeds)
+        cp = critical_point(closed_loop(p, control, lag), lo, hi, n_speeds)
         return cp.flutter_speed, cp
 
     if not gradient:
@@ -142,7 +153,8 @@ def _analyse(parameters, control, lo, hi, n_speeds: int, gradient: bool):
 def _run(cfg, control, speed_min, speed_max, gradient):
     control = _prepare(cfg, control)
     s = search(cfg, speed_min, speed_max)
-    check_memory(_states(cfg, control), probes=1, what="the flutter search")
+    lag = compact_lag(cfg.model)
+    check_memory(_states(cfg, control, lag), probes=1, what="the flutter search")
     cp, grad = _analyse(
         _arrays(cfg.parameters),
         control,
@@ -333,12 +345,15 @@ def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
     speeds = _check_speeds(speeds)
     devices = _check_devices(devices)
     n = speeds.shape[0]
-    n_states = _states(cfg, control)
-    check_memory(n_states, probes=n, what=f"a sweep of {n} speeds", eigenvalues_only=True)
+    lag = compact_lag(cfg.model)
+    n_states = _states(cfg, control, lag)
+    check_memory(
+        _states(cfg, control), probes=n, what=f"a sweep of {n} speeds", eigenvalues_only=True
+    )
     grid = jnp.asarray(speeds)
     # The system is assembled unsharded: only the eigen-solves are spread over devices (the
     # replicated assembly inside a sharded program deadlocked on multi-device CPU).
-    loop = _closed_loop(_arrays(cfg.parameters), control)
+    loop = _closed_loop(_arrays(cfg.parameters), control, lag)
     if devices > 1:
         from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -352,7 +367,20 @@ def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
         raise FloatingPointError(
             "sweep: non-finite eigenvalues (singular or overflowing state matrix)"
         )
-    return Sweep(speeds=jnp.asarray(speeds), eigenvalues=_track(jnp.asarray(eigs)))
+    tracked = np.asarray(_track(jnp.asarray(eigs)))
+    return Sweep(
+        speeds=jnp.asarray(speeds),
+        eigenvalues=jnp.asarray(np.concatenate([tracked, _silent_poles(cfg, speeds)], axis=1)),
+    )
+
+
+def _silent_poles(cfg: Config, speeds: np.ndarray) -> np.ndarray:
+    """The eigenvalues of the paper's As(U) that the modal lag states leave out: Na - n_dof
+    copies of each Jones pole -U p_k / b, exactly (no load or motion excites them)."""
+    m = cfg.model
+    extra = m.n_strips - m.n_dof if compact_lag(m) == "modal" else 0
+    poles = np.repeat(np.asarray(JONES_POLES) / float(cfg.wing.semichord), extra)
+    return (-speeds[:, None] * poles[None, :]).astype(complex)
 
 
 _eigenvalues_sharded = eqx.filter_jit(eigenvalues_over)

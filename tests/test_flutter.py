@@ -338,10 +338,30 @@ def test_regression_pins(goland, literal):
     assert flutter(sec).flutter_speed_m_s == pytest.approx(2.1703738, rel=1e-6)
 
 
-def test_noise_level_real_parts_are_not_flutter():
-    # In near-vacuum the structure is lightly damped but stable; roundoff in Re(lambda) at
-    # the lowest speeds must not be read as a crossing.
-    # (Without the noise floor this case reads as "already unstable at the lowest speed".)
+def test_near_vacuum_a_marginal_mode_is_never_a_crossing():
+    """At rho = 1e-9 the aerodynamically restrained aileron is (weakly) unstable at every
+    speed: a 50-digit eigen-solve of the same matrix gives Re/|lambda| = +1e-6, at the edge
+    of what float64 resolves. The search may call it unstable or neutral, but never a
+    flutter point between grid points and never a divergence."""
+    mpmath = pytest.importorskip("mpmath")
     cfg = dataclasses.replace(presets.hu_zhou_2007(), air=params.Air(density=1e-9))
     rep = flutter(cfg, speed_min=1e-3, speed_max=1.0)
-    assert not rep.found and "no crossing" in rep.reason
+    assert not rep.found
+    assert rep.reason in (
+        FlutterStatus.UNSTABLE_AT_MIN.message,
+        FlutterStatus.STABLE_IN_RANGE.message,
+    )
+    assert rep.divergence_speed_m_s is None
+    A = np.asarray(_state_matrix(as_arrays(cfg.parameters), 1e-3))
+    with mpmath.workdps(50):
+        exact = np.array(
+            [complex(e) for e in mpmath.eig(mpmath.matrix(A.tolist()), left=False, right=False)]
+        )
+    upper = exact[exact.imag > 1e-9 * np.abs(exact)]
+    most = upper[np.argmax(upper.real / np.abs(upper))]
+    assert 0 < most.real / abs(most) < 1e-5  # unstable, but barely
+
+
+@eqx.filter_jit
+def _state_matrix(parameters, U):
+    return closed_loop(parameters, control_named("none"), "modal").state_matrix(U)

@@ -5,10 +5,12 @@ These are this model's own numbers (the published benchmarks are checked elsewhe
 exist so that a reshaping of the code that should not change behaviour provably does not.
 
 Speeds and frequencies are compared at 1e-12. Gradients were identical to 1e-12 through the
-architecture change; the new flutter search (Newton on the tracked branch instead of a
-fixed bisection, and the scale-robust structural modes) moves the crossing by ~1e-14 and
-the left/right vectors behind the implicit gradient by ~1e-10, so gradients compare at 1e-9
-(the finite-difference checks in test_flutter.py hold them to 1e-5 independently).
+architecture change. The new flutter search (Newton on the tracked branch instead of a fixed
+bisection, scale-robust structural modes, the modal lag states) moves the crossing by ~1e-14,
+and the implicit gradient is only as accurate as the SVD null vectors behind it: on Goland
+the paper's strip lag states and the modal ones give gradients 3.6e-9 apart, both within
+the noise of a Richardson central difference. Gradients therefore compare at 1e-8 (the
+finite-difference checks in test_flutter.py hold them to 1e-5 independently).
 """
 
 import dataclasses
@@ -24,7 +26,7 @@ from harwing_jax.config import flat_float_keys, get_value
 
 PINS = json.loads((pathlib.Path(__file__).parent / "data" / "regression_pins.json").read_text())
 RTOL = 1e-12
-GRADIENT_RTOL = 1e-9
+GRADIENT_RTOL = 1e-8
 
 
 def _flexible_aileron():

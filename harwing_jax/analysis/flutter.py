@@ -206,7 +206,12 @@ def critical_point(
     lam = jnp.where(found, flut.eigenvalue, jnp.nan)
     U, omega = _implicit(system, jax.lax.stop_gradient(speed), jax.lax.stop_gradient(lam))
 
-    div = refine_determinant(frozen, divergence_candidates(grid), start=finite & ~real_growing)
+    # Sequenced after the flutter refinement (the barrier joins them): two LAPACK-calling
+    # loops running side by side can deadlock XLA's CPU thread pool when batched.
+    grid_after, _ = jax.lax.optimization_barrier((grid, uncertainty))
+    div = refine_determinant(
+        frozen, divergence_candidates(grid_after), start=finite & ~real_growing
+    )
     d_status = jnp.where(
         div.exhausted,
         FlutterStatus.STABLE_IN_RANGE,

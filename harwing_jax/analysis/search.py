@@ -89,7 +89,8 @@ def _hermite_root(f0, m0, f1, m1):
         neg = _hermite(f0, m0, f1, m1, m) <= 0
         return jnp.where(neg, m, a), jnp.where(neg, b, m)
 
-    a, b = jax.lax.fori_loop(0, 50, body, (jnp.zeros_like(f0), jnp.ones_like(f0)))
+    # 30 halvings place the estimate to 1e-9 of the interval: Newton takes it from there.
+    a, b = jax.lax.fori_loop(0, 30, body, (jnp.zeros_like(f0), jnp.ones_like(f0)))
     return jnp.where(f0 > 0, 0.0, 0.5 * (a + b))
 
 
@@ -173,7 +174,8 @@ def _divergence_interval(p0: Probe, p1: Probe):
 def _candidates(grid: Probe, interval) -> Candidates:
     left = jax.tree.map(lambda x: x[:-1], grid)
     right = jax.tree.map(lambda x: x[1:], grid)
-    kind, t, la, dla, lb, dlb = jax.lax.map(lambda pq: interval(*pq), (left, right))
+    # vmapped: the intervals' n x n matching matrices are small beside one eigen-solve.
+    kind, t, la, dla, lb, dlb = jax.vmap(interval)(left, right)
     return Candidates(kind, t, left.speed, right.speed, la, dla, lb, dlb)
 
 
@@ -410,9 +412,11 @@ def refine_determinant(
     state = dict(a=a, b=b, fa=fa, fb=fb, side=jnp.asarray(0), n=jnp.asarray(0))
     state.update(ok=jnp.asarray(False), u=0.5 * (a + b), done=none | ~start | ~straddle)
     final = jax.lax.while_loop(lambda s: ~s["done"], body, state)
+    # A parity change that the determinant does not confirm (its sign is the same at both
+    # ends) came from roundoff flipping a near-zero pair: no divergence there.
     return DetOutcome(
         speed=final["u"],
         converged=final["ok"] & straddle & ~none,
-        exhausted=none,
+        exhausted=none | ~straddle,
         solves=final["n"] + 2,
     )

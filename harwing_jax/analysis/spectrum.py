@@ -67,9 +67,13 @@ def nearest(values: Complex[Array, " n"], targets: Complex[Array, " m"]) -> Arra
 
 def probe(system: PyTree, speed: Float[Array, ""]) -> Probe:
     """Eigenvalues of ``system.state_matrix(speed)`` with rates and resolutions."""
-    e = jnp.linalg.eigvals(system.state_matrix(speed))
     h = _REL_STEP * speed
-    shifted = jnp.linalg.eigvals(system.state_matrix(speed + h).T)
+    # One LAPACK call for both matrices: two batched calls in flight at once can deadlock
+    # XLA's CPU thread pool (see harwing_jax/__init__.py).
+    both = jnp.linalg.eigvals(
+        jnp.stack([system.state_matrix(speed), system.state_matrix(speed + h).T])
+    )
+    e, shifted = both[0], both[1]
     d = shifted[nearest(shifted, e)] - e
     return Probe(
         speed=speed,
@@ -87,11 +91,8 @@ def noise(system: PyTree, speed: Float[Array, ""], lam: Complex[Array, ""]) -> F
     the stiffness study of the tests."""
     A = system.state_matrix(speed)
     flipped = A[::-1, ::-1]
-
-    def miss(B):
-        return jnp.min(jnp.abs(jnp.linalg.eigvals(B) - lam))
-
-    spread = jnp.maximum(jnp.maximum(miss(A.T), miss(flipped)), miss(flipped.T))
+    others = jnp.linalg.eigvals(jnp.stack([A.T, flipped, flipped.T]))
+    spread = jnp.max(jnp.min(jnp.abs(others - lam), axis=1))
     return spread + 4.0 * _EPS * jnp.abs(lam)
 
 

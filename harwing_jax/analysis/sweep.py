@@ -36,6 +36,37 @@ def _greedy_match(previous: Array, current: Array) -> Int[Array, " n"]:
     return perm
 
 
+def _match(previous: Array, current: Array) -> Int[Array, " n"]:
+    """perm with current[perm] close to previous, in O(n^2).
+
+    Each predicted value takes its nearest eigenvalue. Where several take the same one (the
+    near-repeated lag poles, all on the real axis), those predictions and the eigenvalues
+    they contest or leave over are paired in sorted order, which on a line is the closest
+    pairing there is. Should that leave a pair further apart than the greedy matching's
+    worst pair could be, the greedy matching (O(n^3)) decides the row.
+    """
+    n = previous.shape[0]
+    d = jnp.abs(previous[:, None] - current[None, :])
+    nearest = jnp.argmin(d, axis=1)
+    count = jnp.zeros((n,), int).at[nearest].add(1)
+    contested_guess = count[nearest] > 1
+    open_row = count != 1
+
+    def sorted_open(values, is_open):
+        key = jnp.where(is_open, 0, 1)
+        return jnp.lexsort((values.imag, values.real, key))
+
+    g_order = sorted_open(previous, contested_guess)
+    r_order = sorted_open(current, open_row)
+    resolved = jnp.zeros((n,), int).at[g_order].set(r_order)
+    perm = jnp.where(contested_guess, resolved, nearest)
+    valid = jnp.all(jnp.sort(perm) == jnp.arange(n))
+    # Nearest-neighbour distances bound what any matching can achieve per row; a resolved
+    # pair far beyond the largest of them means the sorted pairing crossed two branches.
+    far = jnp.max(d[jnp.arange(n), perm]) > 2.0 * jnp.max(d[jnp.arange(n), nearest]) + 1e-300
+    return jax.lax.cond(valid & ~far, lambda: perm, lambda: _greedy_match(previous, current))
+
+
 def track_modes(eigs: Complex[Array, "n_speeds n"]) -> Complex[Array, "n_speeds n"]:
     """Reorder each row so that column j follows one branch across the speeds.
 
@@ -47,7 +78,7 @@ def track_modes(eigs: Complex[Array, "n_speeds n"]) -> Complex[Array, "n_speeds 
     def step(carry, row):
         prev2, prev = carry
         guess = 2.0 * prev - prev2
-        row = row[_greedy_match(guess, row)]
+        row = row[_match(guess, row)]
         return (prev, row), row
 
     _, rest = jax.lax.scan(step, (first, first), eigs[1:])

@@ -102,6 +102,9 @@ def control_named(name: str | AbstractControl) -> AbstractControl:
     raise ValueError(f"control: unknown scheme {name!r}; allowed: {', '.join(CONTROL_NAMES)}")
 
 
-def closed_loop(parameters: Parameters, control: AbstractControl) -> ClosedLoop:
-    """Assemble the plant of ``parameters`` and close it with ``control``."""
-    return control.build(parameters, assemble(parameters))
+def closed_loop(
+    parameters: Parameters, control: AbstractControl, lag: str = "strips"
+) -> ClosedLoop:
+    """Assemble the plant of ``parameters`` (lag states of the given realization, see
+    :mod:`harwing_jax.model.aeroelastic`) and close it with ``control``."""
+    return control.build(parameters, assemble(parameters, lag))

@@ -14,6 +14,7 @@ from jaxtyping import Array, Float, Int
 
 from ..analysis import critical_point
 from ..control import AbstractControl, closed_loop
+from ..model import compact_lag
 from ..params import Parameters, scale_stiffness
 
 __all__ = ["calibrate_stiffness"]
@@ -34,7 +35,9 @@ def calibrate_stiffness(
 
     def residual(log_f, _):
         s = jnp.exp(0.5 * log_f)
-        system = closed_loop(scale_stiffness(parameters, s**2), control)
+        system = closed_loop(
+            scale_stiffness(parameters, s**2), control, compact_lag(parameters.model)
+        )
         cp = critical_point(system, speed_min * s, speed_max * s, n_speeds)
         return jnp.log(cp.flutter_speed) - jnp.log(target_speed)
 

@@ -91,6 +91,8 @@ class SectionAero(eqx.Module):
     """Ka + Kc, multiplied by U^2."""
     lag_load: Float[Array, "3 2"]
     """H = rho R z^T: load of the lag states, entering the left-hand side times U^2."""
+    circulatory: Float[Array, " 3"]
+    """R: how the circulatory lift rho U b R C(s) r distributes over (h, alpha, beta)."""
     downwash_rate: Float[Array, " 3"]
     """S1: r = S1 . qd_s + U S2 . q_s."""
     downwash_disp: Float[Array, " 3"]
@@ -131,6 +133,7 @@ def section_aero(wing: Wing, density: Array) -> SectionAero:
         damping=Ca + Cc,
         stiffness=Ka + Kc,
         lag_load=H,
+        circulatory=R,
         downwash_rate=S1,
         downwash_disp=S2,
         poles=jnp.asarray(JONES_POLES) / b,

@@ -9,6 +9,19 @@ where every strip sum carries the strip width dy = l/Na (SPEC 3) and u holds the
 moments of the dampers (N m, trailing edge down, Eq. 20). The mass matrix does not depend on
 U, so As(U) = A0 + U A1 + U^2 A2 exactly: :func:`assemble` forms the three matrices once and
 :meth:`Plant.state_matrix` is then two scaled additions, cheap enough to vmap over speeds.
+
+**Two realizations of the lag states.** ``lag="strips"`` is the paper's (2 Na states).
+Because every strip has the same poles p_k b/U (the semichord is uniform), the lag loads
+only ever reach the structure through the n_dof sums xt_k = sum_i dy A_i^T R xa_ik, which
+obey a closed equation of their own,
+
+    xt_k' = -U (p_k / b) xt_k + N1 qd + U N2 q,   N1,2 = sum_i dy A_i^T R S1,2^T A_i,
+
+with the generalized load -U^2 rho sum_k z_k xt_k. ``lag="modal"`` uses these 2 n_dof
+states instead. It has exactly the same transfer function from the dampers to every output,
+and the same eigenvalues but for Na - n_dof copies of each lag pole -U p_k/b, which no load
+and no motion can excite: real, negative, never a flutter or divergence root. For the paper's
+wing that is 16 states instead of 48, and it stays 16 with any number of strips.
 """
 
 from __future__ import annotations
@@ -18,10 +31,18 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..params import Air, Model, Parameters, Wing
-from .aerodynamics import section_aero
+from .aerodynamics import JONES_WEIGHTS, section_aero
 from .structure import mode_shapes, structural_model
 
-__all__ = ["GeneralizedAero", "Plant", "assemble", "generalized_aero", "strip_stations"]
+__all__ = [
+    "LAG_REALIZATIONS",
+    "GeneralizedAero",
+    "Plant",
+    "assemble",
+    "compact_lag",
+    "generalized_aero",
+    "strip_stations",
+]
 
 
 def strip_stations(semispan: Array, n_strips: int) -> Float[Array, " n_strips"]:
@@ -48,22 +69,47 @@ class GeneralizedAero(eqx.Module):
     """Decay rates of the lag states per unit speed, 1/m; lag states ordered strip by strip."""
 
 
-def generalized_aero(wing: Wing, air: Air, model: Model) -> GeneralizedAero:
-    """Sum the strips: every aerodynamic operator of SPEC 3-4 on q, speed factored out."""
+LAG_REALIZATIONS = ("strips", "modal")
+
+
+def compact_lag(model: Model) -> str:
+    """The realization with fewer lag states for this discretisation."""
+    return "modal" if model.n_dof < model.n_strips else "strips"
+
+
+def generalized_aero(wing: Wing, air: Air, model: Model, lag: str = "strips") -> GeneralizedAero:
+    """Sum the strips: every aerodynamic operator of SPEC 3-4 on q, speed factored out, with
+    the lag states of either realization (see the module docstring)."""
+    if lag not in LAG_REALIZATIONS:
+        raise ValueError(f"lag: unknown realization {lag!r}; allowed: strips, modal")
     Na = model.n_strips
     dy = wing.semispan / Na
     A, _ = mode_shapes(wing, model, strip_stations(wing.semispan, Na))  # (Na, 3, n_dof)
     aero = section_aero(wing, air.density)
     n = A.shape[-1]
     ones = jnp.ones(2)
+    if lag == "strips":
+        lag_load = dy * jnp.einsum("pik,ij->kpj", A, aero.lag_load).reshape(n, 2 * Na)
+        lag_rate = jnp.einsum("j,i,pik->pjk", ones, aero.downwash_rate, A).reshape(2 * Na, n)
+        lag_disp = jnp.einsum("j,i,pik->pjk", ones, aero.downwash_disp, A).reshape(2 * Na, n)
+        poles = jnp.tile(aero.poles, Na)
+    else:
+        weights = jnp.asarray(JONES_WEIGHTS)
+        R = aero.circulatory
+        N1 = dy * jnp.einsum("pik,i,j,pjl->kl", A, R, aero.downwash_rate, A)
+        N2 = dy * jnp.einsum("pik,i,j,pjl->kl", A, R, aero.downwash_disp, A)
+        lag_load = air.density * jnp.kron(weights[None, :], jnp.eye(n))
+        lag_rate = jnp.concatenate([N1, N1], axis=0)
+        lag_disp = jnp.concatenate([N2, N2], axis=0)
+        poles = jnp.repeat(aero.poles, n)
     return GeneralizedAero(
         mass=dy * jnp.einsum("pik,ij,pjl->kl", A, aero.mass, A),
         damping=dy * jnp.einsum("pik,ij,pjl->kl", A, aero.damping, A),
         stiffness=dy * jnp.einsum("pik,ij,pjl->kl", A, aero.stiffness, A),
-        lag_load=dy * jnp.einsum("pik,ij->kpj", A, aero.lag_load).reshape(n, 2 * Na),
-        lag_rate=jnp.einsum("j,i,pik->pjk", ones, aero.downwash_rate, A).reshape(2 * Na, n),
-        lag_disp=jnp.einsum("j,i,pik->pjk", ones, aero.downwash_disp, A).reshape(2 * Na, n),
-        lag_poles=jnp.tile(aero.poles, Na),
+        lag_load=lag_load,
+        lag_rate=lag_rate,
+        lag_disp=lag_disp,
+        lag_poles=poles,
     )
 
 
@@ -142,11 +188,12 @@ class Plant(eqx.Module):
         return W.at[self.qdot, self.qdot].set(self.structural_mass)
 
 
-def assemble(parameters: Parameters) -> Plant:
-    """Integrate the structure and sum the strips: everything in As(U) but U itself."""
+def assemble(parameters: Parameters, lag: str = "strips") -> Plant:
+    """Integrate the structure and sum the strips: everything in As(U) but U itself, with
+    the lag states of the paper (``"strips"``) or the equivalent ``"modal"`` ones."""
     wing, model = parameters.wing, parameters.model
     struct = structural_model(wing, model)
-    aero = generalized_aero(wing, parameters.air, model)
+    aero = generalized_aero(wing, parameters.air, model, lag)
     n = struct.mass.shape[0]
     nl = aero.lag_poles.shape[0]
     positions = jnp.asarray(parameters.dampers.positions, dtype=float)

@@ -1,0 +1,194 @@
+"""Flutter of many configurations at once: parameter studies and batched gradients.
+
+The members share one compiled program: their parameters are stacked along a leading axis
+and mapped over one after another (``jax.lax.map``), so memory is that of one member
+whatever their number, the search allocates no eigenvector buffers, and the per-call
+overhead of a Python loop (validation, dispatch) is paid once. Members are not vmapped:
+jaxlib 0.10 runs batched LAPACK kernels on the CPU intra-op pool, and two such calls in
+flight at once (as a vmapped search issues) deadlock it on a two-core machine; one member at
+a time issues one small LAPACK call at a time. Every member gets its own status; a
+numerical failure of one is reported in its ``reason`` and does not stop the others.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+import numpy as np
+
+from .analysis import FlutterStatus, critical_point
+from .api import _prepare, _states, search
+from .config import key_named, validate
+from .config.schema import flat_float_keys, get_value
+from .control import closed_loop
+from .model import compact_lag
+from .params import Config
+from .resources import check_memory
+from .rules import Real, Reals
+
+__all__ = ["BatchReport", "flutter_batch", "vary", "with_value"]
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchReport:
+    """Per-member results of a batch, as lists in member order."""
+
+    control: str
+    flutter_speed_m_s: list
+    flutter_frequency_hz: list
+    divergence_speed_m_s: list
+    found: list
+    reason: list
+    gradient: dict | None = None
+    """``section.key`` -> list of d(flutter speed)/d(key), when asked for."""
+
+    def to_dict(self) -> dict:
+        out = {
+            "control": self.control,
+            "flutter_speed_m_s": self.flutter_speed_m_s,
+            "flutter_frequency_hz": self.flutter_frequency_hz,
+            "divergence_speed_m_s": self.divergence_speed_m_s,
+            "found": self.found,
+            "reason": self.reason,
+        }
+        if self.gradient is not None:
+            out["gradient"] = self.gradient
+        return out
+
+
+def _member(parameters, control, lo, hi, n_speeds, gradient):
+    lag = compact_lag(parameters.model)
+
+    def speed(p):
+        cp = critical_point(closed_loop(p, control, lag), lo, hi, n_speeds)
+        return cp.flutter_speed, cp
+
+    if not gradient:
+        return speed(parameters)[1], None
+    (_, cp), grad = eqx.filter_value_and_grad(speed, has_aux=True)(parameters)
+    return cp, grad
+
+
+@eqx.filter_jit
+def _batch(stacked, control, lo, hi, n_speeds: int, gradient: bool):
+    return jax.lax.map(lambda p: _member(p, control, lo, hi, n_speeds, gradient), stacked)
+
+
+def flutter_batch(
+    configs: Sequence[Config],
+    control="none",
+    *,
+    gradient: bool = False,
+    speed_min=None,
+    speed_max=None,
+) -> BatchReport:
+    """Flutter and divergence of every configuration in ``configs`` (and, with
+    ``gradient``, d(flutter speed)/d(key) for every float key of wing, air and dampers).
+
+    The configurations must share their discretisation and search settings (the shapes of
+    the compiled program); their parameters may all differ."""
+    if isinstance(configs, Config) or not isinstance(configs, Sequence) or not configs:
+        raise ValueError("configs: expected a non-empty list of Configs")
+    first = configs[0]
+    control = _prepare(first, control)
+    s = search(first, speed_min, speed_max)
+    tree = jtu.tree_structure(first.parameters)
+    for i, cfg in enumerate(configs):
+        validate(cfg)
+        control.check(cfg.parameters)
+        if jtu.tree_structure(cfg.parameters) != tree or cfg.flutter != first.flutter:
+            raise ValueError(
+                f"configs: member {i} differs from member 0 in its model, damper count or "
+                "search settings; a batch shares those"
+            )
+    check_memory(
+        _states(first, control, compact_lag(first.model)),
+        probes=len(configs),
+        what=f"a batch of {len(configs)}",
+        eigenvalues_only=True,
+    )
+    stacked = jtu.tree_map(
+        lambda *xs: jnp.asarray(np.stack([np.asarray(x, dtype=float) for x in xs])),
+        *[cfg.parameters for cfg in configs],
+    )
+    cps, grads = _batch(
+        stacked,
+        control,
+        jnp.asarray(s.speed_min),
+        jnp.asarray(s.speed_max),
+        s.n_speeds,
+        gradient,
+    )
+    cps, grads = jax.device_get((cps, grads))
+    f_status = [FlutterStatus(int(x)) for x in cps.flutter_status]
+    d_status = [FlutterStatus(int(x)) for x in cps.divergence_status]
+    found = [st == FlutterStatus.FOUND for st in f_status]
+
+    def listed(values, keep):
+        return [float(v) if k else None for v, k in zip(values, keep, strict=True)]
+
+    gradient_lists = None
+    if gradient:
+        gradient_lists = {
+            key: listed(np.asarray(get_value(grads, key)).reshape(-1), found)
+            for key in flat_float_keys(first)
+        }
+    return BatchReport(
+        control=control.name,
+        flutter_speed_m_s=listed(cps.flutter_speed, found),
+        flutter_frequency_hz=listed(np.asarray(cps.flutter_frequency) / (2 * math.pi), found),
+        divergence_speed_m_s=listed(
+            cps.divergence_speed, [st == FlutterStatus.FOUND for st in d_status]
+        ),
+        found=found,
+        reason=[st.message for st in f_status],
+        gradient=gradient_lists,
+    )
+
+
+def with_value(cfg: Config, name: str, value: float) -> Config:
+    """``cfg`` with the float key ``name`` (``section.key`` or ``section.key[i]``) set."""
+    base, _, index = name.partition("[")
+    key = key_named(base)
+    if key.static or not isinstance(key.rule, Real | Reals):
+        raise ValueError(f"{name}: not a float parameter; a study varies a float key")
+    section = getattr(cfg, key.section)
+    if isinstance(key.rule, Reals):
+        if not index.endswith("]") or not index[:-1].isdigit():
+            raise ValueError(f"{name}: {base} is a list; name one element, {base}[i]")
+        i = int(index[:-1])
+        vector = np.array(getattr(section, key.field), dtype=float)
+        if i >= vector.shape[0]:
+            raise ValueError(f"{name}: index out of range; {base} has {vector.shape[0]} values")
+        vector[i] = value
+        value = vector
+    elif index:
+        raise ValueError(f"{name}: {base} is a single number, not a list")
+    return dataclasses.replace(
+        cfg, **{key.section: dataclasses.replace(section, **{key.field: value})}
+    )
+
+
+def vary(
+    cfg: Config,
+    name: str,
+    values,
+    control="none",
+    *,
+    gradient: bool = False,
+    speed_min=None,
+    speed_max=None,
+) -> BatchReport:
+    """A parameter study: the flutter of ``cfg`` with the float key ``name`` at each value
+    (every value is validated as the key's own)."""
+    values = np.asarray(values, dtype=float).reshape(-1)
+    configs = [with_value(cfg, name, float(v)) for v in values]
+    return flutter_batch(
+        configs, control, gradient=gradient, speed_min=speed_min, speed_max=speed_max
+    )
