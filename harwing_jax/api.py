@@ -21,6 +21,7 @@ import jax.tree_util as jtu
 import numpy as np
 import optimistix as optx
 
+from . import aot
 from .analysis import CriticalPoint, FlutterStatus, Sweep, critical_point, track_modes
 from .analysis.flutter import DIVERGENCE_MESSAGES
 from .analysis.sweep import eigenvalues_over
@@ -131,8 +132,7 @@ def _states(cfg: Config, control: AbstractControl, lag: str = "strips") -> int:
     return 2 * m.n_dof + n_lag + control.extra_states(cfg.parameters)
 
 
-@eqx.filter_jit
-def _analyse(parameters, control, lo, hi, n_speeds: int, gradient: bool):
+def _analyse_impl(parameters, control, lo, hi, n_speeds: int, gradient: bool):
     """The whole flutter command as one compiled program: the critical point and, if asked,
     the gradient of the flutter speed (the search runs once for both)."""
 
@@ -150,19 +150,28 @@ def _analyse(parameters, control, lo, hi, n_speeds: int, gradient: bool):
     return cp, grad
 
 
+_analyse = eqx.filter_jit(_analyse_impl)
+_POINT_LIKE = CriticalPoint(*[np.zeros(())] * len(dataclasses.fields(CriticalPoint)))
+
+
 def _run(cfg, control, speed_min, speed_max, gradient):
     control = _prepare(cfg, control)
     s = search(cfg, speed_min, speed_max)
     lag = compact_lag(cfg.model)
     check_memory(_states(cfg, control, lag), probes=1, what="the flutter search")
-    cp, grad = _analyse(
-        _arrays(cfg.parameters),
-        control,
-        jnp.asarray(s.speed_min),
-        jnp.asarray(s.speed_max),
-        s.n_speeds,
-        gradient,
-    )
+    parameters = _arrays(cfg.parameters)
+    lo, hi = np.float64(s.speed_min), np.float64(s.speed_max)
+    if any(isinstance(x, jax.core.Tracer) for x in jtu.tree_leaves(parameters)):
+        # Under a user's transformation: the jitted core, differentiable as it stands.
+        cp, grad = _analyse(parameters, control, lo, hi, s.n_speeds, gradient)
+    else:
+        cp, grad = aot.call(
+            "flutter",
+            lambda a, *st: _analyse_impl(a[0], st[0], a[1], a[2], st[1], st[2]),
+            (parameters, lo, hi),
+            (control, s.n_speeds, gradient),
+            (_POINT_LIKE, parameters if gradient else None),
+        )
     return control, s, cp, grad
 
 
@@ -259,15 +268,16 @@ def calibrate(cfg: Config, target_speed: float, control="none") -> Calibration:
             f"flutter.speed_min: the base configuration has no flutter in [{base.speed_min}, "
             f"{base.speed_max}] m/s ({base.reason}); widen flutter.speed_min/speed_max"
         )
-    guess = (target / base.flutter_speed_m_s) ** 2
+    ratio = target / base.flutter_speed_m_s
     # F moves every frequency by sqrt(F); a factor beyond 1e+-30 leaves float64's range for
     # the stiffness products long before it means anything physical.
-    if not 1e-30 < guess < 1e30:
+    if not 1e-15 < ratio < 1e15:
         raise ValueError(
-            f"target_speed = {target!r} is invalid: it needs the stiffnesses times {guess:.3g} "
-            f"(the base flutters at {base.flutter_speed_m_s:.6g} m/s); allowed factors lie in "
-            "(1e-30, 1e30)"
+            f"target_speed = {target!r} is invalid: it needs the stiffnesses times "
+            f"{ratio:.3g}^2 (the base flutters at {base.flutter_speed_m_s:.6g} m/s); allowed "
+            "factors lie in (1e-30, 1e30)"
         )
+    guess = ratio**2
     control = control_named(control)
     s = search(cfg)
     F, result, steps = _calibrate(

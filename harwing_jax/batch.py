@@ -136,8 +136,7 @@ def flutter_batch(
     gradient_lists = None
     if gradient:
         gradient_lists = {
-            key: listed(np.asarray(get_value(grads, key)).reshape(-1), found)
-            for key in flat_float_keys(first)
+            key: listed(_member_values(grads, key), found) for key in flat_float_keys(first)
         }
     return BatchReport(
         control=control.name,
@@ -150,6 +149,16 @@ def flutter_batch(
         reason=[st.message for st in f_status],
         gradient=gradient_lists,
     )
+
+
+def _member_values(stacked, name: str) -> np.ndarray:
+    """The values of ``name`` (``section.key`` or ``section.key[i]``) of each member of a
+    stacked pytree: an index counts within a member, after the leading batch axis."""
+    base, _, index = name.partition("[")
+    values = np.asarray(get_value(stacked, base))
+    if index:
+        values = values[:, int(index[:-1])]
+    return values.reshape(-1)
 
 
 def with_value(cfg: Config, name: str, value: float) -> Config:

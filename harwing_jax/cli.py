@@ -110,6 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="d(flutter speed)/d(key) for every float of [wing], [air], [dampers]",
     )
+    p.add_argument(
+        "--vary",
+        nargs=4,
+        metavar=("KEY", "START", "STOP", "N"),
+        help="a parameter study: the flutter speed at N values of the float KEY "
+        "(section.key or section.key[i]) from START to STOP, in one program",
+    )
 
     p = sub.add_parser("sweep", help="eigenvalues against speed, with figures")
     _common(p)
@@ -132,6 +139,15 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p, default_preset="hu-zhou-2007-literal")
     _range(p)
     p.add_argument("--target-flutter-speed", type=float, default=12.5, help="m/s (default 12.5)")
+
+    p = sub.add_parser(
+        "benchmark",
+        help="time this code against the NumPy/SciPy baseline on the same matrices",
+        description="Ratios are the baseline's time over this code's (medians after a "
+        "warm-up, one process); every pair is checked to agree first.",
+    )
+    p.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
     p = sub.add_parser("reproduce", help="regenerate the paper's figures and the comparison table")
     _common(p)
@@ -170,11 +186,51 @@ def _write(out, cfg, result, **arrays) -> None:
     write_run(out, result, to_toml(cfg), **arrays)
 
 
+def _vary_values(args):
+    key, start, stop, n = args.vary
+    try:
+        start, stop = float(start), float(stop)
+    except ValueError:
+        raise ValueError("--vary: START and STOP must be numbers") from None
+    try:
+        n = int(n)
+    except ValueError:
+        raise ValueError("--vary: N must be an integer >= 1") from None
+    if not (np.isfinite(start) and np.isfinite(stop)):
+        raise ValueError(f"--vary: START and STOP must be finite, got {start} {stop}")
+    if not 1 <= n <= 100_000:
+        raise ValueError(f"--vary: N = {n} is invalid: must lie in [1, 100000]")
+    return key, np.linspace(start, stop, n)
+
+
+def cmd_vary(args, cfg) -> dict:
+    from .batch import vary
+
+    key, values = _vary_values(args)
+    rep = vary(cfg, key, values, args.control, gradient=args.gradient)
+    _progress(f"{len(values)} values of {key}: {sum(rep.found)} with a flutter point")
+    result = {"preset": cfg.name, "key": key, "values": values.tolist(), **rep.to_dict()}
+    if args.out:
+        from .plots import save_vary_figure
+
+        speeds = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
+        from .config.schema import key_named
+
+        unit = key_named(key).unit
+        label = f"{key} ({unit})" if unit else key
+        fig = save_vary_figure(args.out, label, values, speeds, title=cfg.name)
+        result["figures"] = [fig.name]
+        _write(args.out, cfg, result, values=values, flutter_speed_m_s=speeds)
+    return result
+
+
 def cmd_flutter(args) -> dict:
     from .api import flutter, flutter_with_gradient
     from .config import flat_float_keys, get_value
 
     cfg = _load(args)
+    if args.vary:
+        return cmd_vary(args, cfg)
     if args.gradient:
         rep, grad = flutter_with_gradient(cfg, args.control)
     else:
@@ -283,7 +339,14 @@ def cmd_reproduce(args) -> dict:
     return reproduce(_load(args), args.out, progress=_progress)
 
 
+def cmd_benchmark(args) -> dict:
+    from .benchmark import run
+
+    return run(quick=args.quick, progress=_progress)
+
+
 COMMANDS = {
+    "benchmark": cmd_benchmark,
     "flutter": cmd_flutter,
     "sweep": cmd_sweep,
     "calibrate": cmd_calibrate,
@@ -317,14 +380,37 @@ def _with_flags(message: str, args) -> str:
     return message
 
 
+def _run(args) -> dict:
+    """The command, with ``--out`` checked first and written all at once: outputs go to a
+    temporary sibling that replaces nothing until the command has succeeded."""
+    if not getattr(args, "out", None):
+        return COMMANDS[args.command](args)
+    from .io import Staged
+
+    final = args.out
+    with Staged(final) as tmp:
+        args.out = str(tmp)
+        try:
+            result = COMMANDS[args.command](args)
+        finally:
+            args.out = final
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     import jax
 
+    from .resources import enable_compilation_cache
+
     jax.config.update("jax_enable_x64", True)
-    args = build_parser().parse_args(argv)
+    enable_compilation_cache()
     t0 = time.perf_counter()
     try:
-        result = COMMANDS[args.command](args)
+        result = _run(args)
+    except KeyboardInterrupt:
+        print(f"harwing {args.command}: interrupted", file=sys.stderr)
+        return 130
     except ValueError as e:
         print(f"harwing {args.command}: {_with_flags(str(e), args)}", file=sys.stderr)
         return EXIT_INVALID
@@ -340,6 +426,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_NUMERICAL
     from .io import jsonable
 
+    if getattr(args, "out", None):
+        _progress(f"wrote {args.out}")
     result = jsonable(result)
     if args.json:
         print(json.dumps(result))

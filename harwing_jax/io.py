@@ -11,7 +11,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_text", "write_json", "write_npz", "write_run", "jsonable"]
+__all__ = [
+    "Staged",
+    "check_out",
+    "jsonable",
+    "write_atomic",
+    "write_json",
+    "write_npz",
+    "write_run",
+    "write_text",
+]
 
 
 def write_atomic(path, write) -> pathlib.Path:
@@ -74,3 +83,52 @@ def write_run(out, result: dict, config_toml: str, **arrays) -> None:
     write_text(out / "config.toml", config_toml)
     if arrays:
         write_npz(out / "arrays.npz", **arrays)
+
+
+def check_out(out) -> pathlib.Path:
+    """``--out`` checked before any computation: ValueError unless it is (or can become) a
+    directory that can be written."""
+    out = pathlib.Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out: {out} exists and is not a directory")
+    parent = out.parent if not out.exists() else out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out: cannot create or write {out} (no write access to {parent})")
+    return out
+
+
+class Staged:
+    """Write a command's outputs into a temporary sibling of ``out`` and move them into
+    ``out`` only when the command succeeds, so that a failure leaves ``out`` as it was.
+
+    ``with Staged(out) as tmp: ...`` writes under ``tmp``; on success every file is moved
+    into ``out`` (atomically, file by file, subfolders kept); on any exception the
+    temporary folder is removed and ``out`` is untouched."""
+
+    def __init__(self, out):
+        self.out = check_out(out)
+        self.tmp: pathlib.Path | None = None
+
+    def __enter__(self) -> pathlib.Path:
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = pathlib.Path(
+            tempfile.mkdtemp(dir=self.out.parent, prefix=f".{self.out.name}.", suffix=".tmp")
+        )
+        return self.tmp
+
+    def __exit__(self, kind, value, traceback) -> None:
+        import shutil
+
+        assert self.tmp is not None
+        try:
+            if kind is None:
+                self.out.mkdir(parents=True, exist_ok=True)
+                for path in sorted(self.tmp.rglob("*")):
+                    if path.is_file():
+                        target = self.out / path.relative_to(self.tmp)
+                        target.parent.mkdir(parents=True, exist_ok=True)
+                        os.replace(path, target)
+        finally:
+            shutil.rmtree(self.tmp, ignore_errors=True)

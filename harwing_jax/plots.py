@@ -35,6 +35,8 @@ __all__ = [
     "vg_figure",
     "vf_figure",
     "save_sweep_figures",
+    "save_vary_figure",
+    "vary_figure",
 ]
 
 _FIGSIZE = (6.4, 4.0)
@@ -296,3 +298,45 @@ def save_sweep_figures(
         )
         paths.append(path)
     return paths
+
+
+def vary_figure(
+    key: str, values: ArrayLike, flutter_speed: ArrayLike, *, title: str = ""
+) -> Figure:
+    """Flutter speed against one parameter (``harwing flutter --vary``); gaps where no
+    flutter point was found in the searched range."""
+    x = np.asarray(values, dtype=float)
+    u = np.asarray(flutter_speed, dtype=float)
+    fig = Figure(figsize=_FIGSIZE)
+    ax = fig.add_subplot()
+    ax.plot(x, u, color=mpl.rcParams["axes.prop_cycle"].by_key()["color"][0], lw=1.5)
+    missing = ~np.isfinite(u)
+    if missing.any() and (~missing).any():
+        ax.plot(
+            x[missing],
+            np.full(missing.sum(), np.nanmin(u)),
+            "x",
+            color="0.5",
+            ms=4,
+            label="no flutter point in the range",
+        )
+        ax.legend(fontsize=8, frameon=False)
+    return _finish(fig, ax, title, key, "Flutter speed (m/s)", None)
+
+
+def save_vary_figure(
+    out_dir,
+    key: str,
+    values: ArrayLike,
+    flutter_speed: ArrayLike,
+    *,
+    title: str = "",
+    dpi: int = 130,
+) -> pathlib.Path:
+    """Write :func:`vary_figure` as ``vary.png``."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = vary_figure(key, values, flutter_speed, title=title)
+    path = out / "vary.png"
+    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight"))
+    return path

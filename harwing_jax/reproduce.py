@@ -268,7 +268,7 @@ def reproduce(
         "figures": [str(p.relative_to(out)) for p in figs],
     }
     write_run(out, result, to_toml(cfg), **arrays)
-    progress(f"wrote {out / 'report.md'}")
+    progress("report.md written")
     return result
 
 

@@ -150,7 +150,7 @@ def _real_scalar(key: str, value: Any) -> float:
         raise ValueError(f"{key} = {value!r} is invalid: must be a real number")
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
+    except (TypeError, ValueError, OverflowError, RecursionError):
         raise ValueError(f"{key} = {describe(value)} is invalid: must be a real number") from None
     if arr.shape != ():
         raise ValueError(f"{key} is invalid: must be a single number, got shape {arr.shape}")
@@ -220,7 +220,7 @@ class Reals(Rule):
             return value
         try:
             arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError):
+        except (TypeError, ValueError, OverflowError, RecursionError):
             raise ValueError(f"{key} is invalid: must be a list of numbers") from None
         if arr.ndim != 1:
             raise ValueError(f"{key} is invalid: must be a 1-D list, got shape {arr.shape}")

@@ -36,19 +36,41 @@ from .validation import validate
 __all__ = ["load_config", "parse_set", "to_toml"]
 
 
+MAX_CONFIG_BYTES = 1024 * 1024
+"""A configuration file larger than this (1 MiB) is refused unread: a real one is ~2 kB."""
+
+
+def _loads(text: str, what: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{what} is not valid TOML: {err}") from None
+    except RecursionError:
+        raise ValueError(
+            f"{what} nests tables or lists too deeply to be a configuration"
+        ) from None
+
+
 def _read_toml(file: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(file, str | os.PathLike):
         raise ValueError(f"config: expected the path of a TOML file, got {describe(file)}")
     shown = os.fspath(file)
     try:
         with open(file, "rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"config: {shown} is not valid TOML: {err}") from None
+            # Read one byte past the limit: /dev/zero and friends report no size.
+            raw = fh.read(MAX_CONFIG_BYTES + 1)
     except OSError as err:
         raise ValueError(f"config: cannot read {shown}: {err.strerror or err}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ValueError(
+            f"config: {shown} is larger than {MAX_CONFIG_BYTES // 1024} KiB; a configuration "
+            "is a few kB of TOML"
+        )
+    try:
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
         raise ValueError(f"config: {shown} is not valid TOML: {err}") from None
+    return _loads(text, f"config: {shown}")
 
 
 def _file_overrides(data: dict[str, Any]) -> list[tuple[Key, Any]]:
@@ -69,6 +91,10 @@ def _file_overrides(data: dict[str, Any]) -> list[tuple[Key, Any]]:
     return out
 
 
+def _short(text: str) -> str:
+    return repr(text) if len(text) <= 60 else repr(text[:57] + "...")
+
+
 _SET_RE = re.compile(r"^\s*([^=\s]+)\s*=(.*)$", re.DOTALL)
 
 
@@ -86,14 +112,18 @@ def parse_set(text: Any) -> tuple[Key, Any]:
     if not dot or not field:
         raise ValueError(f"{name}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
     key = key_named(name)
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ValueError(f"{name}: a value of {len(raw)} characters is not a configuration value")
     try:
         parsed = tomllib.loads(f"v = {raw}")
     except tomllib.TOMLDecodeError as err:
         raise ValueError(
-            f"{name}: cannot read {raw!r} as a TOML value (strings need quotes): {err}"
+            f"{name}: cannot read {_short(raw)} as a TOML value (strings need quotes): {err}"
         ) from None
+    except RecursionError:
+        raise ValueError(f"{name}: the value nests lists too deeply") from None
     if list(parsed) != ["v"]:
-        raise ValueError(f"{name}: cannot read {raw!r} as a single TOML value")
+        raise ValueError(f"{name}: cannot read {_short(raw)} as a single TOML value")
     return key, parsed["v"]
 
 
