@@ -27,6 +27,7 @@ from .resources import cache_dir
 __all__ = ["call"]
 
 
+@functools.cache
 def _version(name: str) -> str:
     try:
         return importlib.metadata.version(name)
@@ -54,7 +55,7 @@ def _key(name: str, static: tuple, treedef, flat: list) -> str:
         _version("jaxlib"),
         repr(static),
         str(treedef),
-        repr([(np.shape(x), str(np.asarray(x).dtype)) for x in flat]),
+        repr([(np.shape(x), np.result_type(x).str) for x in flat]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 

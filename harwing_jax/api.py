@@ -194,6 +194,7 @@ def flutter_point(cfg: Config, control="none", *, speed_min=None, speed_max=None
 
 def report(cp: CriticalPoint, control_name: str, s: Search) -> FlutterReport:
     """A critical point as plain numbers; FloatingPointError on a numerical failure."""
+    cp = jax.device_get(cp)  # one transfer for every field, not one per field
     f_status = FlutterStatus(int(cp.flutter_status))
     d_status = FlutterStatus(int(cp.divergence_status))
     for status in (f_status, d_status):
