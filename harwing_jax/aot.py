@@ -55,7 +55,7 @@ def _key(name: str, static: tuple, treedef, flat: list) -> str:
         _version("jaxlib"),
         repr(static),
         str(treedef),
-        repr([(np.shape(x), np.result_type(x).str) for x in flat]),
+        repr([(np.shape(x), np.asarray(x).dtype.str) for x in flat]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 

@@ -22,11 +22,10 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
-from .analysis import FlutterStatus, critical_point
-from .api import _prepare, _states, search
+from .analysis import FlutterStatus
+from .api import _analyse_impl, _prepare, _states, search
 from .config import key_named, validate
 from .config.schema import flat_float_keys, get_value
-from .control import closed_loop
 from .model import compact_lag
 from .params import Config
 from .resources import check_memory
@@ -62,22 +61,9 @@ class BatchReport:
         return out
 
 
-def _member(parameters, control, lo, hi, n_speeds, gradient):
-    lag = compact_lag(parameters.model)
-
-    def speed(p):
-        cp = critical_point(closed_loop(p, control, lag), lo, hi, n_speeds)
-        return cp.flutter_speed, cp
-
-    if not gradient:
-        return speed(parameters)[1], None
-    (_, cp), grad = eqx.filter_value_and_grad(speed, has_aux=True)(parameters)
-    return cp, grad
-
-
 @eqx.filter_jit
 def _batch(stacked, control, lo, hi, n_speeds: int, gradient: bool):
-    return jax.lax.map(lambda p: _member(p, control, lo, hi, n_speeds, gradient), stacked)
+    return jax.lax.map(lambda p: _analyse_impl(p, control, lo, hi, n_speeds, gradient), stacked)
 
 
 def flutter_batch(
