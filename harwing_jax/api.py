@@ -129,7 +129,7 @@ def search(cfg: Config, speed_min=None, speed_max=None) -> Search:
 def _states(cfg: Config, control: AbstractControl, lag: str = "strips") -> int:
     m = cfg.model
     n_lag = 2 * (m.n_strips if lag == "strips" else m.n_dof)
-    return 2 * m.n_dof + n_lag + control.extra_states(cfg.parameters)
+    return 2 * m.n_dof + n_lag + control.extra_states(cfg.parameters, lag)
 
 
 def _analyse_impl(parameters, control, lo, hi, n_speeds: int, gradient: bool):
@@ -379,17 +379,21 @@ def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
             "sweep: non-finite eigenvalues (singular or overflowing state matrix)"
         )
     tracked = np.asarray(_track(jnp.asarray(eigs)))
+    silent = _silent_poles(cfg, control, speeds)
     return Sweep(
         speeds=jnp.asarray(speeds),
-        eigenvalues=jnp.asarray(np.concatenate([tracked, _silent_poles(cfg, speeds)], axis=1)),
+        eigenvalues=jnp.asarray(np.concatenate([tracked, silent], axis=1)),
     )
 
 
-def _silent_poles(cfg: Config, speeds: np.ndarray) -> np.ndarray:
+def _silent_poles(cfg: Config, control: AbstractControl, speeds: np.ndarray) -> np.ndarray:
     """The eigenvalues of the paper's As(U) that the modal lag states leave out: Na - n_dof
-    copies of each Jones pole -U p_k / b, exactly (no load or motion excites them)."""
+    copies of each Jones pole -U p_k / b, exactly (no load or motion excites them), once
+    more for each copy of the plant a controller carries (an LQG estimator)."""
     m = cfg.model
-    extra = m.n_strips - m.n_dof if compact_lag(m) == "modal" else 0
+    extra = 0
+    if compact_lag(m) == "modal":
+        extra = (_states(cfg, control) - _states(cfg, control, "modal")) // len(JONES_POLES)
     poles = np.repeat(np.asarray(JONES_POLES) / float(cfg.wing.semichord), extra)
     return (-speeds[:, None] * poles[None, :]).astype(complex)
 

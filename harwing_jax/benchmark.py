@@ -250,6 +250,14 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     times["large_model"] = dict(zip(("baseline", "harwing"), large))
     progress(f"memory of --vary over {n_values} values")
     vary_gib = _vary_memory(n_values)
+    from .benchmark_time import batched_time, closed_loop_run
+
+    progress("closed loop: an 8 s clipped-optimal run against solve_ivp")
+    times["closed_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
+    progress("64 speeds: one vmapped call against 64 calls")
+    times["batched_time"] = dict(
+        zip(("baseline", "harwing"), batched_time(16 if quick else 64, 2.0))
+    )
     progress("cold start")
     cold, cached, numpy_s = _cold_start(3 if quick else 5)
     return {

@@ -18,6 +18,10 @@ import time
 
 import numpy as np
 
+from . import cli_time
+from .cli_ranges import sweep_speeds as _sweep_speeds
+from .cli_ranges import vary_values as _vary_values
+
 EXIT_INVALID = 2
 EXIT_NUMERICAL = 3
 
@@ -27,6 +31,12 @@ FLAGS = {
     "flutter.speed_max": "--speed-max",
     "devices": "--devices",
     "target_speed": "--target-flutter-speed",
+    "amplitude": "--amplitude",
+    "frequency": "--frequency",
+    "voltage": "--voltage",
+    "cycles": "--cycles",
+    "speed": "--speed",
+    "simulation.duration": "--duration",
 }
 
 
@@ -102,8 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--control",
         default="none",
         choices=CONTROL_NAMES,
-        help="none, or passive viscous hinge dampers of dampers.viscous_size at "
-        "dampers.positions (the others come with the LQG layer)",
+        help="none; passive (viscous, dampers.viscous_size) and active (LQG, ideal "
+        "actuators) from closed-loop eigenvalues; clipped, mr-off, mr-on (MR dampers) "
+        "from the growth rate of time-domain runs, bisected to 0.05 m/s",
     )
     p.add_argument(
         "--gradient",
@@ -128,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--devices", type=int, default=1, help="shard the sweep over N devices")
     p.add_argument("--control", default="none", choices=CONTROL_NAMES)
+
+    cli_time.add_parsers(sub, _common, CONTROL_NAMES)
 
     p = sub.add_parser(
         "calibrate",
@@ -186,23 +199,6 @@ def _write(out, cfg, result, **arrays) -> None:
     write_run(out, result, to_toml(cfg), **arrays)
 
 
-def _vary_values(args):
-    key, start, stop, n = args.vary
-    try:
-        start, stop = float(start), float(stop)
-    except ValueError:
-        raise ValueError("--vary: START and STOP must be numbers") from None
-    try:
-        n = int(n)
-    except ValueError:
-        raise ValueError("--vary: N must be an integer >= 1") from None
-    if not (np.isfinite(start) and np.isfinite(stop)):
-        raise ValueError(f"--vary: START and STOP must be finite, got {start} {stop}")
-    if not 1 <= n <= 100_000:
-        raise ValueError(f"--vary: N = {n} is invalid: must lie in [1, 100000]")
-    return key, np.linspace(start, stop, n)
-
-
 def cmd_vary(args, cfg) -> dict:
     from .batch import vary
 
@@ -231,6 +227,8 @@ def cmd_flutter(args) -> dict:
     cfg = _load(args)
     if args.vary:
         return cmd_vary(args, cfg)
+    if args.control in cli_time.NONLINEAR:
+        return cli_time.flutter_nonlinear(args, cfg, _design(cfg), _write)
     if args.gradient:
         rep, grad = flutter_with_gradient(cfg, args.control)
     else:
@@ -245,25 +243,6 @@ def cmd_flutter(args) -> dict:
     if args.out:
         _write(args.out, cfg, result)
     return result
-
-
-def _sweep_speeds(args, cfg):
-    if args.speeds is None:
-        return float(cfg.flutter.speed_min), float(cfg.flutter.speed_max), 300
-    lo, hi, n = args.speeds
-    try:
-        lo, hi = float(lo), float(hi)
-    except ValueError:
-        raise ValueError("--speeds: MIN and MAX must be numbers (m/s)") from None
-    try:
-        n = int(n)
-    except ValueError:
-        raise ValueError("--speeds: N must be an integer >= 2") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
-        raise ValueError(f"--speeds: need 0 <= MIN < MAX, got {lo} {hi}")
-    if not 2 <= n <= 100_000:
-        raise ValueError(f"--speeds: N = {n} is invalid: must lie in [2, 100000]")
-    return lo, hi, n
 
 
 def cmd_sweep(args) -> dict:
@@ -310,6 +289,14 @@ def cmd_sweep(args) -> dict:
     return result
 
 
+def cmd_damper_loop(args) -> dict:
+    return cli_time.cmd_damper_loop(args, _load, _write)
+
+
+def cmd_simulate(args) -> dict:
+    return cli_time.cmd_simulate(args, _load, _write, _progress)
+
+
 def cmd_calibrate(args) -> dict:
     from .api import calibrate
     from .presets import CALIBRATED_STIFFNESS_FACTOR
@@ -350,6 +337,8 @@ COMMANDS = {
     "flutter": cmd_flutter,
     "sweep": cmd_sweep,
     "calibrate": cmd_calibrate,
+    "damper-loop": cmd_damper_loop,
+    "simulate": cmd_simulate,
     "reproduce": cmd_reproduce,
 }
 

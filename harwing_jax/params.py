@@ -231,6 +231,8 @@ class Simulation(eqx.Module):
     """Tip aileron deflection of the initial condition, degrees."""
     rtol: float = setting("", Real(gt=0, lt=1))
     atol: float = setting("", Real(gt=0, lt=1))
+    sample_rate: float = setting("Hz", Real(ge=10, le=1e6), default=1000.0)
+    """Rate at which a sampled (digital) law such as clipped-optimal is evaluated and held."""
 
 
 class FlutterSearch(eqx.Module):

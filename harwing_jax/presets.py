@@ -42,16 +42,35 @@ DEFAULT_PRESET = "hu-zhou-2007"
 # tests/test_flutter.py::test_stored_calibration_factor_is_recomputed recomputes it.
 CALIBRATED_STIFFNESS_FACTOR = 2017.7982304010
 
+# Eq. 26: the viscous hinge dampers closest to the LQR gain of the hu-zhou-2007 wing designed
+# at its flutter speed, 12.5 m/s, with the default weights (harwing_jax.control.lqg.
+# fit_viscous); tests/test_control_schemes.py recomputes it. N m s/rad per damper.
+EQ26_VISCOUS_SIZE = 4.1741919459
+
+LEVER_ARM = 0.2
+"""r_D, m. SPEC 6 suggests 1 m; there the saturated 0 V Bouc-Wen moment (alpha_a z_u r_D =
+3.87 N m) holds the aileron of this wing still at the paper's 10 degree initial amplitude:
+every MR scheme then gives the same slowly decaying energy (growth -0.003 to -0.009 1/s at
+12-18 m/s, whatever the voltage law), so the 'growth >= 0' criterion measures friction
+locking, not control. At 0.2 m (0.77 N m) the aileron moves, the voltage law matters, and
+the MR dampers still change the flutter speed by several m/s; the README's sensitivity
+table shows 0.05, 0.2 and 1 m."""
+
 
 def _mr() -> MRDamper:
     return mr_from_paper_units()
 
 
 def _control() -> Control:
+    # Bryson's rule on the hu-zhou-2007 wing (the paper gives no weights): the state weight
+    # 1 / (2 E0), E0 = 0.83 J the structural energy of the 10 degree initial condition; the
+    # input weight 1 / M_sat^2, M_sat = r_D (alpha_a + alpha_b v_max) z_u = 3.94 N m the
+    # largest hinge moment an MR damper on LEVER_ARM delivers, so the LQG asks for moments
+    # the dampers can give. W/V = 1e6: a larger ratio only speeds up the estimator's poles.
     return Control(
         design_speed=None,
-        state_weight=1.0,
-        input_weight=1.0,
+        state_weight=0.6,
+        input_weight=0.064,
         process_noise=1.0,
         measurement_noise=1e-6,
     )
@@ -102,7 +121,9 @@ def hu_zhou_2007_literal() -> Config:
         damping_torsion=0.08,
         damping_aileron=0.02,
     )
-    dampers = Dampers(positions=[semispan / 3.0, semispan], viscous_size=[5.0, 5.0], lever_arm=1.0)
+    dampers = Dampers(
+        positions=[semispan / 3.0, semispan], viscous_size=[5.0, 5.0], lever_arm=LEVER_ARM
+    )
     model = Model(n_bending=2, n_torsion=1, n_aileron=1, n_strips=20)
     return _config("hu-zhou-2007-literal", wing, 1.225, model, dampers, (0.01, 2.0))
 
@@ -110,8 +131,14 @@ def hu_zhou_2007_literal() -> Config:
 def hu_zhou_2007() -> Config:
     """Table 1 with the stiffnesses scaled by the calibrated factor F (the default)."""
     base = scale_stiffness(hu_zhou_2007_literal(), CALIBRATED_STIFFNESS_FACTOR)
+    dampers = dataclasses.replace(
+        base.dampers, viscous_size=np.full(base.dampers.n_dampers, EQ26_VISCOUS_SIZE)
+    )
     return dataclasses.replace(
-        base, flutter=FlutterSearch(speed_min=0.5, speed_max=40.0), name="hu-zhou-2007"
+        base,
+        dampers=dampers,
+        flutter=FlutterSearch(speed_min=0.5, speed_max=40.0),
+        name="hu-zhou-2007",
     )
 
 

@@ -164,21 +164,80 @@ def _stage_benchmarks() -> tuple[dict, list[Row]]:
     }, rows
 
 
-def _stage_pending() -> list[Row]:
-    return [
-        Row(
-            "Clipped-optimal MR flutter speed (m/s)",
-            PAPER["clipped_flutter_speed_m_s"],
-            None,
-            "pending: arrives with the control and time-domain layer",
-        ),
+def _stage_control(cfg: Config, progress) -> tuple[dict, list[Row]]:
+    """Flutter speeds with control (SPEC 8): linear schemes from closed-loop eigenvalues,
+    the MR schemes from the growth rate of runs."""
+    from .timedomain import semi_active_flutter
+
+    u0 = flutter(cfg).flutter_speed_m_s
+    passive = flutter(cfg, "passive")
+    fixed = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, design_speed=u0))
+    active_fixed, active = flutter(fixed, "active"), flutter(cfg, "active")
+    semi = {}
+    for name in ("clipped", "mr-off", "mr-on"):
+        progress(f"{name}: growth rates of time-domain runs, then bisection")
+        semi[name] = semi_active_flutter(cfg, name)
+    size = float(np.asarray(cfg.dampers.viscous_size)[0])
+
+    def gain(v):
+        return "" if v is None else f" ({100 * (v / u0 - 1):+.1f} % over {u0:.4g} m/s)"
+
+    rows = [
         Row(
             "Passive viscous flutter speed, Eq. 26 size (m/s)",
             PAPER["passive_flutter_speed_m_s"],
-            None,
-            "pending: the Eq. 26 damper-size fit arrives with the LQR design",
+            passive.flutter_speed_m_s,
+            f"C_D = {size:.4g} N m s/rad per damper from the LQR gain at {u0:.4g} m/s with "
+            f"Bryson's-rule weights{gain(passive.flutter_speed_m_s)}; the paper's weights are "
+            "not given and C_D (so this row) scales with them",
+        ),
+        Row(
+            "Clipped-optimal MR flutter speed (m/s)",
+            PAPER["clipped_flutter_speed_m_s"],
+            semi["clipped"].flutter_speed_m_s,
+            f"growth >= 0 of {cfg.simulation.duration:g} s runs from 10 deg, "
+            f"r_D = {float(cfg.dampers.lever_arm):g} m"
+            f"{gain(semi['clipped'].flutter_speed_m_s)}; MR at 0 V: "
+            f"{_fmt(semi['mr-off'].flutter_speed_m_s)}, at Vmax: "
+            f"{_fmt(semi['mr-on'].flutter_speed_m_s)} m/s; depends on amplitude and r_D",
+        ),
+        Row(
+            "Active LQG flutter speed, design fixed at the uncontrolled U_F (m/s)",
+            PAPER["clipped_flutter_speed_m_s"],
+            active_fixed.flutter_speed_m_s,
+            "ideal actuators, the upper bound (no paper value; compared with the clipped row); "
+            f"scheduled on the airspeed: {active.reason}",
         ),
     ]
+    results = {
+        "passive": passive.to_dict(),
+        "active_fixed_design": active_fixed.to_dict(),
+        "active_scheduled": active.to_dict(),
+        **{k: dataclasses.asdict(v) for k, v in semi.items()},
+    }
+    return results, rows
+
+
+def _stage_time_figures(cfg: Config, out: pathlib.Path):
+    """Figs. 4 and 6-10: tip histories at 12.5 and 15.5 m/s, uncontrolled beneath."""
+    from .plots_time import save_time_figures
+    from .timedomain import simulate
+
+    figs = []
+    for speed in (12.5, 15.5):
+        base = simulate(cfg, speed, "none").history
+        for name in ("clipped", "passive"):
+            run = simulate(cfg, speed, name)
+            figs += save_time_figures(
+                out / f"time_{name}_{speed:g}",
+                run.history,
+                base,
+                control=name,
+                speed=speed,
+                lever_arm=float(cfg.dampers.lever_arm),
+                title=cfg.name,
+            )
+    return figs
 
 
 def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path):
@@ -232,9 +291,13 @@ def reproduce(
     progress("Goland wing and Hodges & Pierce typical section")
     bench, bench_rows = _stage_benchmarks()
     results.update(bench)
-    rows += bench_rows + _stage_pending()
+    control, control_rows = _stage_control(cfg, progress)
+    results["control"] = control
+    rows += bench_rows + control_rows
     progress("eigenvalue sweeps for Fig. 3")
     figs, arrays = _stage_figures(cfg, literal, reports, out)
+    progress("time histories for Figs. 4 and 6-10")
+    figs += _stage_time_figures(cfg, out)
     cal = results["calibration"]
     report = [
         "# harwing reproduce",

@@ -133,8 +133,10 @@ def test_algebraic_loop_and_nonlinear_devices_are_refused(flexible):
 def test_schemes_are_objects_made_from_names_at_the_edge():
     assert control_named("passive") == control_named(control_named("passive"))
     assert set(cli.build_parser()._subparsers._group_actions[0].choices)  # parser builds
-    with pytest.raises(ValueError, match="yet"):
-        control_named("clipped")
+    from harwing_jax.control import CONTROL_NAMES
+
+    for name in CONTROL_NAMES:  # every interface name is a scheme object with that name
+        assert control_named(name).name == name
     with pytest.raises(ValueError, match="unknown scheme"):
         control_named(3)
     goland = presets.goland()

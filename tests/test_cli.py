@@ -121,7 +121,11 @@ def sweep_run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def reproduce_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    return out, harwing_ok("reproduce", "--out", str(out), "--json")
+    # 1 s runs keep the time-domain stages (semi-active bisections, Figs. 4 and 6-10) short;
+    # the numbers of the full 8 s runs are the README's, not this test's.
+    return out, harwing_ok(
+        "reproduce", "--set", "simulation.duration=1", "--out", str(out), "--json"
+    )
 
 
 # --------------------------------------------------------------------------- flutter
@@ -195,10 +199,9 @@ def test_flutter_gradient_matches_finite_difference():
     assert grad["gradient"]["air.density"] == pytest.approx(fd, rel=1e-3)
 
 
-@pytest.mark.parametrize("mode", ["active", "clipped"])
-def test_flutter_control_not_available_yet(mode):
-    run = harwing("flutter", "--control", mode, "--json")
-    assert_invalid(run, "control", repr(mode), "yet")
+def test_flutter_gradient_refused_for_time_domain_schemes():
+    run = harwing("flutter", "--control", "clipped", "--gradient", "--json")
+    assert_invalid(run, "--gradient", "clipped")
 
 
 def test_flutter_none_found_below_flutter():
@@ -422,7 +425,9 @@ def test_invalid_config_file_key(tmp_path):
 # --------------------------------------------------------------------------- help
 
 
-@pytest.mark.parametrize("command", ["flutter", "sweep", "calibrate", "reproduce"])
+@pytest.mark.parametrize(
+    "command", ["flutter", "sweep", "calibrate", "reproduce", "simulate", "damper-loop"]
+)
 def test_subcommand_help(command):
     run = harwing(command, "--help")
     assert run.code == 0, run

@@ -39,6 +39,9 @@ class AbstractController(eqx.Module):
 
     reads_moment: ClassVar[bool]
     """Whether :meth:`command` needs the hinge moments the devices apply."""
+    sampled: ClassVar[bool] = False
+    """Whether the time domain evaluates :meth:`command` at sample instants and holds it
+    (a digital, switching law) instead of inside the solver's right-hand side."""
 
     @abc.abstractmethod
     def n_states(self, plant: Plant) -> int:
@@ -72,6 +75,15 @@ class AbstractController(eqx.Module):
     def linear(self, plant: Plant, speed: Float[Array, ""]) -> LinearController | None:
         """The controller as a linear system at ``speed``, or None if it is nonlinear."""
         return None
+
+    def at_speed(self, plant: Plant, speed: Float[Array, ""]) -> AbstractController:
+        """The controller with its design fixed at ``speed`` (m/s).
+
+        A controller whose design depends on the airspeed (an LQG scheduled on it) returns a
+        fixed one here, so that a time-domain run, which holds the speed constant, solves its
+        design equations (Riccati) once instead of in every evaluation of its right-hand
+        side. A controller with nothing to design returns itself."""
+        return self
 
 
 class NoControl(AbstractController):

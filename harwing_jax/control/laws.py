@@ -14,14 +14,16 @@ from typing import ClassVar
 import equinox as eqx
 import jax.numpy as jnp
 
-from ..devices import NoDevice, ViscousDamper
+from ..devices import IdealActuator, NoDevice, ViscousDamper
 from ..model import Plant, assemble
 from ..params import Parameters
 from .base import NoControl
 from .closed_loop import ClosedLoop
+from .lqg import LQG
 
 __all__ = [
     "AbstractControl",
+    "Active",
     "CONTROL_NAMES",
     "Passive",
     "Uncontrolled",
@@ -52,8 +54,9 @@ class AbstractControl(eqx.Module):
                 f"dampers.positions is empty: control {self.name!r} needs at least one damper"
             )
 
-    def extra_states(self, parameters: Parameters) -> int:
-        """States the scheme adds to the plant's (controller and device states)."""
+    def extra_states(self, parameters: Parameters, lag: str = "strips") -> int:
+        """States the scheme adds to the plant's (controller and device states), for the
+        plant with the lag states of ``lag`` (an estimator copies the plant's)."""
         return 0
 
     @abc.abstractmethod
@@ -82,9 +85,45 @@ class Passive(AbstractControl):
         return ClosedLoop(plant=plant, device=ViscousDamper(size=size), controller=NoControl())
 
 
-_AVAILABLE: dict[str, type[AbstractControl]] = {"none": Uncontrolled, "passive": Passive}
-_PLANNED = ("clipped", "active", "mr-off", "mr-on")
-CONTROL_NAMES = (*_AVAILABLE, *_PLANNED)
+class Active(AbstractControl):
+    """Ideal actuators at the damper stations, commanded by the LQG controller of
+    ``parameters.control`` (SPEC 7): the upper bound for any device there.
+
+    The controller is designed on the plant the loop is built around, scheduled on the
+    airspeed unless ``control.design_speed`` is set; its estimator adds one copy of the
+    plant's states. Scheduled, with the exact plant as its model, the closed loop at every
+    speed has the eigenvalues of A - B K and A - L C (separation principle), stable wherever
+    both Riccati equations have stabilising solutions: the linear analysis then finds no
+    flutter at all. A fixed design speed gives the informative bound (how far one design
+    carries)."""
+
+    name: ClassVar[str] = "active"
+    acts_on_hinge: ClassVar[bool] = True
+
+    def extra_states(self, parameters, lag="strips"):
+        m = parameters.model
+        return 2 * m.n_dof + 2 * (m.n_strips if lag == "strips" else m.n_dof)
+
+    def build(self, parameters, plant):
+        return ClosedLoop(plant=plant, device=IdealActuator(), controller=LQG(parameters.control))
+
+
+_AVAILABLE: dict[str, type[AbstractControl]] = {
+    "none": Uncontrolled,
+    "passive": Passive,
+    "active": Active,
+}
+_PLANNED = ("clipped", "mr-off", "mr-on")
+"""The nonlinear MR schemes (harwing_jax.control.semi_active): judged in the time domain."""
+_INTERFACE_ORDER = ("none", "passive", "clipped", "active", "mr-off", "mr-on")
+CONTROL_NAMES = tuple(
+    sorted(
+        (*_AVAILABLE, *_PLANNED),
+        key=lambda n: (
+            _INTERFACE_ORDER.index(n) if n in _INTERFACE_ORDER else len(_INTERFACE_ORDER)
+        ),
+    )
+)
 """Every name of SPEC 10, in the order the interface lists them."""
 
 
@@ -95,10 +134,11 @@ def control_named(name: str | AbstractControl) -> AbstractControl:
     if name in _AVAILABLE:
         return _AVAILABLE[name]()
     if name in _PLANNED:
-        raise ValueError(
-            f"control: {name!r} needs the LQG controller, which this version does not "
-            f"provide yet; available: {', '.join(_AVAILABLE)}"
-        )
+        # The MR schemes build on the schemes here (and on the LQG), so they live in a
+        # module that imports this one; looked up here, when a name is first resolved.
+        from .semi_active import Clipped, MROff, MROn
+
+        return {"clipped": Clipped, "mr-off": MROff, "mr-on": MROn}[name]()
     raise ValueError(f"control: unknown scheme {name!r}; allowed: {', '.join(CONTROL_NAMES)}")
 
 

@@ -125,6 +125,8 @@ class Plant(eqx.Module):
     """e3^T A(y_Dj): the aileron deflection beta(y_Dj) = damper_shapes @ q."""
     tip_shapes: Float[Array, "2 n_dof"]
     """Tip plunge W(l) (m) and tip pitch Phi(l) (rad) on q."""
+    tip_aileron: Float[Array, " n_dof"]
+    """Tip aileron deflection beta(l) (rad) on q."""
     structural_mass: Float[Array, "n_dof n_dof"]
     """Generalized structural mass (no apparent mass), kg."""
     structural_stiffness: Float[Array, "n_dof n_dof"]
@@ -201,7 +203,8 @@ def assemble(parameters: Parameters, lag: str = "strips") -> Plant:
         shapes = mode_shapes(wing, model, positions)[0][:, 2, :]
     else:
         shapes = jnp.zeros((0, n))
-    tip = mode_shapes(wing, model, jnp.reshape(wing.semispan, (1,)))[0][0, :2, :]
+    tip_all = mode_shapes(wing, model, jnp.reshape(wing.semispan, (1,)))[0][0]
+    tip = tip_all[:2, :]
     M = struct.mass + aero.mass
     # One factorisation of M for every speed-independent block of As(U) and B_D.
     blocks = [struct.stiffness, struct.damping, aero.damping, aero.stiffness, aero.lag_load]
@@ -232,6 +235,7 @@ def assemble(parameters: Parameters, lag: str = "strips") -> Plant:
         inputs=B,
         damper_shapes=shapes,
         tip_shapes=tip,
+        tip_aileron=tip_all[2, :],
         structural_mass=struct.mass,
         structural_stiffness=struct.stiffness,
     )

@@ -1,0 +1,132 @@
+"""The time-domain subcommands of ``harwing`` (``simulate``, ``damper-loop``) and the
+semi-active branch of ``flutter``; :mod:`harwing_jax.cli` owns the parser and exit codes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["NONLINEAR", "add_parsers", "cmd_damper_loop", "cmd_simulate", "flutter_nonlinear"]
+
+NONLINEAR = ("clipped", "mr-off", "mr-on")
+"""Schemes without a state matrix: their flutter speed comes from runs (SPEC 8)."""
+
+GROWTH_HELP = (
+    "growth_rate_per_s is d ln E/dt of the structural-energy envelope E over the last half "
+    "of the run: per energy, twice the amplitude's growth rate"
+)
+
+
+def add_parsers(sub, common, control_names) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="closed-loop time histories at one speed (diffrax)",
+        description="Integrates wing, lag states, MR damper states and estimator from the "
+        "critical eigenvector scaled to simulation.initial_aileron_deg at the tip. "
+        + GROWTH_HELP
+        + ". A run whose energy exceeds 100 times its initial value is stopped and reported "
+        "as diverged (growth_rate_per_s null). A solver failure exits 3.",
+    )
+    common(p)
+    p.add_argument("--speed", type=float, required=True, help="airspeed U, m/s")
+    p.add_argument("--control", default="none", choices=control_names)
+    p.add_argument("--duration", type=float, help="s (default simulation.duration)")
+
+    p = sub.add_parser("damper-loop", help="steady hysteresis loop of one MR damper")
+    common(p)
+    p.add_argument("--amplitude", type=float, required=True, help="stroke amplitude M, m")
+    p.add_argument("--frequency", type=float, required=True, help="drive frequency, Hz")
+    p.add_argument("--voltage", type=float, required=True, help="command, V (0..dampers.v_max)")
+    p.add_argument("--cycles", type=int, default=4, help="cycles driven; the last is reported")
+
+
+def flutter_nonlinear(args, cfg, design: dict, write) -> dict:
+    """``flutter --control clipped|mr-off|mr-on``: growth rates on a grid, then bisection."""
+    from .timedomain import semi_active_flutter
+
+    if args.gradient:
+        raise ValueError(
+            f"--gradient: not defined for control {args.control!r} (a time-domain "
+            "criterion); available for none, passive and active"
+        )
+    rep = semi_active_flutter(
+        cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max
+    )
+    result = {
+        "preset": cfg.name,
+        "control": rep.control,
+        "found": rep.found,
+        "reason": rep.reason,
+        "flutter_speed_m_s": rep.flutter_speed_m_s,
+        "flutter_frequency_hz": None,
+        "divergence_speed_m_s": None,
+        "criterion": "growth rate of the structural-energy envelope >= 0 (SPEC 8)",
+        "bracket_m_s": rep.bracket_m_s,
+        "grid_m_s": rep.grid_m_s,
+        "growth_rates_per_s": [None if not np.isfinite(g) else g for g in rep.growth_rates_per_s],
+        **design,
+    }
+    if args.out:
+        write(
+            args.out,
+            cfg,
+            result,
+            grid_m_s=np.asarray(rep.grid_m_s),
+            growth_rates_per_s=np.asarray(rep.growth_rates_per_s),
+        )
+    return result
+
+
+def cmd_simulate(args, load, write, progress) -> dict:
+    from .timedomain import simulate
+
+    cfg = load(args)
+    rep = simulate(cfg, args.speed, args.control, duration=args.duration)
+    progress(f"{rep.control} at {rep.speed_m_s} m/s: {rep.solver_steps} solver steps")
+    result = {"preset": cfg.name, **rep.to_dict()}
+    if args.out:
+        from .plots_time import save_time_figures
+
+        base = None
+        if args.control != "none":
+            base = simulate(cfg, args.speed, "none", duration=args.duration).history
+        h = rep.history
+        names = save_time_figures(
+            args.out,
+            h,
+            base,
+            control=rep.control,
+            speed=rep.speed_m_s,
+            lever_arm=float(cfg.dampers.lever_arm),
+            title=cfg.name,
+        )
+        result["figures"] = [p.name for p in names]
+        write(
+            args.out,
+            cfg,
+            result,
+            t=np.asarray(h.t),
+            tip=np.asarray(h.tip),
+            moment=np.asarray(h.moment),
+            desired_moment=np.asarray(h.desired_moment),
+            command=np.asarray(h.command),
+            energy=np.asarray(h.energy),
+        )
+    return result
+
+
+def cmd_damper_loop(args, load, write) -> dict:
+    from .plots import save_damper_loop_figure
+    from .simulate import damper_loop
+
+    cfg = load(args)
+    run = damper_loop(cfg.mr, args.amplitude, args.frequency, args.voltage, args.cycles)
+    result = {"preset": cfg.name, **run.to_dict()}
+    if args.out:
+        loops = {
+            v: damper_loop(cfg.mr, args.amplitude, args.frequency, v, args.cycles)
+            for v in np.linspace(0.0, float(cfg.mr.v_max), 5)
+        }
+        title = f"{cfg.name}: M = {args.amplitude:g} m, {args.frequency:g} Hz"
+        result["figures"] = [save_damper_loop_figure(args.out, loops, title=title).name]
+        write(args.out, cfg, result, **run.histories())
+    return result

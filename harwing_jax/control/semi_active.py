@@ -1,0 +1,71 @@
+"""The MR-damper schemes of the interface: clipped-optimal, and the dampers held at 0 V and
+at v_max (the passive-MR baselines any semi-active law must beat, Dyke et al. 1996).
+
+They are nonlinear (Bouc-Wen hysteresis, a switching law), so they have no state matrix:
+their flutter speed comes from the growth rate of time-domain runs (SPEC 8).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import jax.numpy as jnp
+
+from ..devices.mr_damper import MRHingeDamper
+from .closed_loop import ClosedLoop
+from .laws import AbstractControl
+from .lqg import LQG
+from .voltage_laws import ClippedOptimal, ConstantVoltage
+
+__all__ = ["Clipped", "MROff", "MROn"]
+
+
+def _dampers(parameters) -> MRHingeDamper:
+    return MRHingeDamper(
+        mr=parameters.mr, lever_arm=jnp.asarray(parameters.dampers.lever_arm, dtype=float)
+    )
+
+
+class Clipped(AbstractControl):
+    """MR dampers switched by Dyke's clipped-optimal law around the LQG design of
+    ``parameters.control``; ``width`` (N m)^2 smooths the switch for gradients."""
+
+    width: float | None = None
+
+    name: ClassVar[str] = "clipped"
+    acts_on_hinge: ClassVar[bool] = True
+
+    def extra_states(self, parameters, lag="strips"):
+        m = parameters.model
+        return 2 * m.n_dof + 2 * (m.n_strips if lag == "strips" else m.n_dof)
+
+    def build(self, parameters, plant):
+        law = ClippedOptimal(
+            lqg=LQG(parameters.control),
+            v_max=jnp.asarray(parameters.mr.v_max, dtype=float),
+            width=None if self.width is None else jnp.asarray(self.width, dtype=float),
+        )
+        return ClosedLoop(plant=plant, device=_dampers(parameters), controller=law)
+
+
+class MROff(AbstractControl):
+    """MR dampers at 0 V: the hysteretic damper with its field off."""
+
+    name: ClassVar[str] = "mr-off"
+    acts_on_hinge: ClassVar[bool] = True
+
+    def build(self, parameters, plant):
+        return ClosedLoop(
+            plant=plant, device=_dampers(parameters), controller=ConstantVoltage(jnp.asarray(0.0))
+        )
+
+
+class MROn(AbstractControl):
+    """MR dampers held at v_max."""
+
+    name: ClassVar[str] = "mr-on"
+    acts_on_hinge: ClassVar[bool] = True
+
+    def build(self, parameters, plant):
+        v = jnp.asarray(parameters.mr.v_max, dtype=float)
+        return ClosedLoop(plant=plant, device=_dampers(parameters), controller=ConstantVoltage(v))

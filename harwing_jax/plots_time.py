@@ -1,0 +1,104 @@
+"""Figures of time-domain runs, laid out as the paper's Figs. 4, 6, 7, 9 and 10 (tip plunge,
+pitch and aileron against time, controlled over uncontrolled) and Fig. 8 (damper forces,
+desired forces and voltages). Like :mod:`harwing_jax.plots`: Figure objects, no pyplot."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .io import write_atomic
+
+__all__ = ["damper_figure", "save_time_figures", "tip_history_figure"]
+
+
+def tip_history_figure(history, baseline=None, *, label: str = "", title: str = "") -> Figure:
+    """Tip plunge (m), pitch (deg) and aileron deflection (deg) against time; ``baseline``
+    (the uncontrolled run) drawn beneath in grey."""
+    fig = Figure(figsize=(7.0, 6.5))
+    axes = fig.subplots(3, 1, sharex=True)
+    rows = [
+        ("tip plunge (m)", 1.0),
+        ("tip pitch (deg)", 180 / np.pi),
+        ("aileron (deg)", 180 / np.pi),
+    ]
+    for i, (ax, (name, scale)) in enumerate(zip(axes, rows, strict=True)):
+        if baseline is not None:
+            ax.plot(
+                baseline.t,
+                np.asarray(baseline.tip)[:, i] * scale,
+                color="0.6",
+                lw=0.8,
+                label="uncontrolled",
+            )
+        ax.plot(history.t, np.asarray(history.tip)[:, i] * scale, lw=0.9, label=label or None)
+        ax.set_ylabel(name)
+        ax.grid(True, lw=0.4, alpha=0.5)
+    axes[-1].set_xlabel("time (s)")
+    if baseline is not None or label:
+        axes[0].legend(fontsize=8, frameon=False, loc="upper right")
+    if title:
+        axes[0].set_title(title)
+    return fig
+
+
+def damper_figure(history, *, lever_arm: float, title: str = "") -> Figure:
+    """Each damper's force (hinge moment / r_D, N) with the LQG's desired force, and the
+    command (V for MR dampers)."""
+    fig = Figure(figsize=(7.0, 5.0))
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    t = np.asarray(history.t)
+    for j in range(np.asarray(history.moment).shape[1]):
+        line = top.plot(
+            t, np.asarray(history.moment)[:, j] / lever_arm, lw=0.8, label=f"damper {j + 1}"
+        )[0]
+        top.plot(
+            t,
+            np.asarray(history.desired_moment)[:, j] / lever_arm,
+            lw=0.6,
+            ls="--",
+            color=line.get_color(),
+            label=f"desired {j + 1}",
+        )
+        bottom.plot(t, np.asarray(history.command)[:, j], lw=0.8, color=line.get_color())
+    top.set_ylabel("force (N)")
+    bottom.set_ylabel("command (V or N m)")
+    bottom.set_xlabel("time (s)")
+    for ax in (top, bottom):
+        ax.grid(True, lw=0.4, alpha=0.5)
+    top.legend(fontsize=7, frameon=False, ncol=2, loc="upper right")
+    if title:
+        top.set_title(title)
+    return fig
+
+
+def save_time_figures(
+    out_dir,
+    history,
+    baseline,
+    *,
+    control: str,
+    speed: float,
+    lever_arm: float,
+    title: str = "",
+    dpi: int = 130,
+) -> list[pathlib.Path]:
+    """``tip_histories.png`` and, with dampers, ``damper_forces.png`` under ``out_dir``."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    head = f"{title}: {control} at {speed:g} m/s" if title else f"{control} at {speed:g} m/s"
+    figures = {
+        "tip_histories.png": tip_history_figure(history, baseline, label=control, title=head)
+    }
+    if np.asarray(history.moment).shape[1] and control != "none":
+        figures["damper_forces.png"] = damper_figure(history, lever_arm=lever_arm, title=head)
+    paths = []
+    for name, fig in figures.items():
+        path = out / name
+        write_atomic(
+            path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
+        )
+        paths.append(path)
+    return paths

@@ -1,0 +1,244 @@
+"""The closed loop in the time domain: wing, lag states, hinge devices and controller states.
+
+The state is (X, device states, controller states): the aeroelastic and lag states of the
+plant, (z, filtered voltage) per MR damper, and the LQG estimate. diffrax integrates it in
+segments of one controller sample period, 1/sample_rate, between which a *sampled* law (the
+clipped-optimal switch) holds its command, as a digital controller with a zero-order hold
+does; a continuous law (viscous, LQG with ideal actuators, constant voltage) is evaluated
+inside the right-hand side. The segments are also the saved time grid.
+
+Solver. The Bouc-Wen variable z saturates within z_u / A (about 37 micrometres of stroke for
+the paper's damper), so the loop has a fast, state-dependent time scale, roughly
+1 / ((gamma + beta) n |z| |xdot|), next to the wing's 1 s. It is integrated by Tsit5 with
+a PID step-size controller: the fast dynamics are dissipative, bounded and switch on and off
+with the stroke rate, so an explicit method whose steps the error controller shortens where
+z turns is cheaper than an implicit one that factorises a Jacobian every step, and the
+tests show convergence by halving the tolerances and the sample period. Nothing inside is
+thrown: a failed segment sets the status, and :func:`simulate` reports it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ..control.closed_loop import ClosedLoop
+
+__all__ = ["DIVERGED_ENERGY_RATIO", "History", "growth_rate", "run"]
+
+DIVERGED_ENERGY_RATIO = 1e2
+"""Energy growth (over the initial energy) at which a run is called diverged and stopped."""
+
+
+class History(eqx.Module):
+    """A time-domain run, on the saved grid of ``n_save`` instants."""
+
+    t: Float[Array, " n_save"]
+    """s."""
+    x: Float[Array, "n_save n_states"]
+    """Plant states X (aeroelastic and lag)."""
+    device_state: Float[Array, "n_save n_dampers n_dev"]
+    """Device states per damper (z in m and the filtered voltage in V for an MR damper)."""
+    controller_state: Float[Array, "n_save n_c"]
+    """Controller states (the LQG estimate)."""
+    command: Float[Array, "n_save n_dampers"]
+    """Each device's command: V for an MR damper, N m for an ideal actuator."""
+    moment: Float[Array, "n_save n_dampers"]
+    """Hinge moment each device applies, N m."""
+    desired_moment: Float[Array, "n_save n_dampers"]
+    """The LQG's desired hinge moments, N m (zero without an LQG)."""
+    energy: Float[Array, " n_save"]
+    """Structural energy X^T blkdiag(K_s, M_s, 0) X / 2, J."""
+    tip: Float[Array, "n_save 3"]
+    """Tip plunge (m), tip pitch (rad) and tip aileron deflection (rad)."""
+    steps: Int[Array, ""]
+    """Accepted solver steps, all segments together."""
+    failed_segment: Int[Array, ""]
+    """0 when every segment succeeded, else the 1-based index of the first that failed
+    (the solver's step limit or a non-finite state); the states after it are held."""
+    diverged_segment: Int[Array, ""]
+    """0, or the 1-based index of the segment after which the structural energy exceeded
+    DIVERGED_ENERGY_RATIO times its initial value; the run stops there (states held), an
+    unambiguous instability."""
+
+
+def _parts(loop: ClosedLoop, y):
+    x, s_dev, xc = y
+    plant = loop.plant
+    beta = plant.damper_shapes @ x[plant.q]
+    rate = plant.damper_shapes @ x[plant.qdot]
+    return x, s_dev, xc, beta, rate
+
+
+def _command(loop: ClosedLoop, speed, y):
+    """The command each device gets in state ``y`` (the law evaluated now)."""
+    x, s_dev, xc, beta, rate = _parts(loop, y)
+    measured = None
+    if loop.controller.reads_moment:
+        measured = loop.device.moment(beta, rate, s_dev, jnp.zeros_like(beta))
+    return loop.controller.command(loop.plant, speed, x, xc, measured)
+
+
+def _desired(loop: ClosedLoop, speed, y):
+    x, _, xc, beta, _ = _parts(loop, y)
+    if hasattr(loop.controller, "desired_moment"):
+        return loop.controller.desired_moment(loop.plant, speed, x, xc)
+    return jnp.zeros_like(beta)
+
+
+def _vector_field(t, y, args):
+    loop, speed, A, held = args
+    x, s_dev, xc, beta, rate = _parts(loop, y)
+    command = held if loop.controller.sampled else _command(loop, speed, y)
+    u = loop.device.moment(beta, rate, s_dev, command)
+    dx = A @ x + loop.plant.inputs @ u
+    ds = loop.device.state_rate(beta, rate, s_dev, command)
+    dxc = loop.controller.state_rate(loop.plant, speed, x, xc, u)
+    return dx, ds, dxc
+
+
+def run(
+    loop: ClosedLoop,
+    speed: Float[Array, ""],
+    x0: Float[Array, " n_states"],
+    *,
+    duration: float,
+    sample_rate: float,
+    rtol: float,
+    atol: float,
+    max_steps: int = 4096,
+) -> History:
+    """Integrate ``loop`` at airspeed ``speed`` (m/s) from plant state ``x0`` with the
+    devices and the controller at rest, for ``duration`` s.
+
+    ``loop``'s controller should be fixed at this speed (``controller.at_speed``) so that no
+    Riccati equation is solved inside the right-hand side; :func:`harwing_jax.api.simulate`
+    does that. Pure and traceable: it vmaps over speeds and differentiates (the adjoint is
+    diffrax's recursive checkpointing). Settings (duration, rates, tolerances) are static.
+    """
+    n_seg = int(round(duration * sample_rate))
+    dt = duration / n_seg
+    A = loop.plant.state_matrix(speed)
+    y0 = loop.initial_state(x0)
+    term = diffrax.ODETerm(_vector_field)
+    solver = diffrax.Tsit5()
+    controller = diffrax.PIDController(rtol=rtol, atol=atol)
+
+    W = loop.plant.structural_energy_weight()
+
+    def energy_of(y):
+        return 0.5 * y[0] @ W @ y[0]
+
+    ceiling = DIVERGED_ENERGY_RATIO * energy_of(y0)
+
+    def integrate(y, k):
+        sol = diffrax.diffeqsolve(
+            term,
+            solver,
+            k * dt,
+            (k + 1) * dt,
+            None,
+            y,
+            args=(loop, speed, A, _command(loop, speed, y)),
+            stepsize_controller=controller,
+            max_steps=max_steps,
+            throw=False,
+            saveat=diffrax.SaveAt(t1=True),
+        )
+        y1 = jax.tree_util.tree_map(lambda v: v[-1], sol.ys)
+        return (
+            y1,
+            sol.result != diffrax.RESULTS.successful,
+            sol.stats["num_accepted_steps"].astype(jnp.int32),
+        )
+
+    def hold(y, k):
+        return y, jnp.asarray(False), jnp.asarray(0, dtype=jnp.int32)
+
+    def segment(carry, k):
+        y, fail_at, diverged_at, steps = carry
+        # After a failure or once the energy has grown past any physical meaning the run
+        # stops (its state held), so that a growing flutter cannot drive the step size of
+        # the stiff Bouc-Wen dynamics to zero and exhaust the step budget segment by segment.
+        stopped = (fail_at > 0) | (diverged_at > 0)
+        y1, failed, n = jax.lax.cond(stopped, hold, integrate, y, k)
+        finite = jnp.all(jnp.isfinite(y1[0]))
+        failed = failed | ~finite
+        fail_at = jnp.where((fail_at == 0) & failed, 1 + k, fail_at).astype(jnp.int32)
+        y1 = jax.tree_util.tree_map(lambda a, b: jnp.where(failed, a, b), y, y1)
+        diverged_at = jnp.where(
+            (diverged_at == 0) & (energy_of(y1) > ceiling) & ~failed, 1 + k, diverged_at
+        ).astype(jnp.int32)
+        return (y1, fail_at, diverged_at, steps + n), y1
+
+    zero = jnp.asarray(0, dtype=jnp.int32)
+    (_, fail_at, diverged_at, steps), ys = jax.lax.scan(
+        segment, (y0, zero, zero, zero), jnp.arange(n_seg)
+    )
+    ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+    t = jnp.arange(n_seg + 1) * dt
+    commands = jax.vmap(lambda y: _command(loop, speed, y))(ys)
+    moments = jax.vmap(lambda y, c: _applied(loop, y, c))(ys, commands)
+    desired = jax.vmap(lambda y: _desired(loop, speed, y))(ys)
+    x = ys[0]
+    plant = loop.plant
+    energy = 0.5 * jnp.einsum("ti,ij,tj->t", x, W, x)
+    shapes = jnp.concatenate([plant.tip_shapes, plant.tip_aileron[None]], axis=0)
+    tip = x[:, plant.q] @ shapes.T
+    return History(
+        t=t,
+        x=x,
+        device_state=ys[1],
+        controller_state=ys[2],
+        command=commands,
+        moment=moments,
+        desired_moment=desired,
+        energy=energy,
+        tip=tip,
+        steps=steps,
+        failed_segment=fail_at,
+        diverged_segment=diverged_at,
+    )
+
+
+def _applied(loop: ClosedLoop, y, command):
+    _, s_dev, _, beta, rate = _parts(loop, y)
+    return loop.device.moment(beta, rate, s_dev, command)
+
+
+def growth_rate(history: History) -> Float[Array, ""]:
+    """:func:`energy_growth_rate` of a run; +inf if it diverged, NaN if it failed."""
+    rate = energy_growth_rate(history.t, history.energy)
+    rate = jnp.where(history.diverged_segment > 0, jnp.inf, rate)
+    return jnp.where(history.failed_segment > 0, jnp.nan, rate)
+
+
+def energy_growth_rate(t: Float[Array, " n"], energy: Float[Array, " n"]) -> Float[Array, ""]:
+    """Growth rate (1/s) of the structural-energy envelope over the last half of a run:
+    d ln E / dt, twice the amplitude's growth rate.
+
+    The envelope is the energy's local maxima there when it has at least three (the energy
+    of a flutter mode ripples at twice its frequency); otherwise, a monotone energy, the
+    energy itself. Either way a least-squares line through ln E against t.
+    """
+    n = t.shape[0]
+    half = n // 2
+    tt, ee = t[half:], energy[half:]
+    logE = jnp.log(jnp.maximum(ee, jnp.finfo(ee.dtype).tiny))
+    interior = (ee[1:-1] > ee[:-2]) & (ee[1:-1] >= ee[2:])
+    peaks = jnp.concatenate([jnp.array([False]), interior, jnp.array([False])])
+    use = jnp.where(jnp.sum(peaks) >= 3, peaks, jnp.ones_like(peaks))
+    w = use.astype(tt.dtype)
+    tm = jnp.sum(w * tt) / jnp.sum(w)
+    lm = jnp.sum(w * logE) / jnp.sum(w)
+    return jnp.sum(w * (tt - tm) * (logE - lm)) / jnp.sum(w * (tt - tm) ** 2)
+
+
+def replace_controller(loop: ClosedLoop, speed) -> ClosedLoop:
+    """``loop`` with its controller's design fixed at ``speed``."""
+    return dataclasses.replace(loop, controller=loop.controller.at_speed(loop.plant, speed))
