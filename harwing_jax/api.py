@@ -28,7 +28,7 @@ from .analysis.sweep import eigenvalues_over
 from .config import check_speed_range, validate
 from .control import AbstractControl, ClosedLoop, closed_loop, control_named
 from .design import calibrate_stiffness
-from .model import compact_lag
+from .model import compact_lag, plant_states
 from .model.aerodynamics import JONES_POLES
 from .params import Config, Parameters, scale_stiffness
 from .resources import check_memory, grid_size, sweep_chunk
@@ -127,9 +127,7 @@ def search(cfg: Config, speed_min=None, speed_max=None) -> Search:
 
 
 def _states(cfg: Config, control: AbstractControl, lag: str = "strips") -> int:
-    m = cfg.model
-    n_lag = 2 * (m.n_strips if lag == "strips" else m.n_dof)
-    return 2 * m.n_dof + n_lag + control.extra_states(cfg.parameters, lag)
+    return plant_states(cfg.model, lag) + control.extra_states(cfg.parameters, lag)
 
 
 def _analyse_impl(parameters, control, lo, hi, n_speeds: int, gradient: bool):

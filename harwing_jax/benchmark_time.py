@@ -19,7 +19,7 @@ from .timedomain import initial_state
 __all__ = ["batched_time", "closed_loop_run"]
 
 
-def _setup(duration):
+def _setup():
     cfg = presets.hu_zhou_2007()
     loop = closed_loop(cfg.parameters, control_named("clipped"), "modal")
     x0 = initial_state(cfg, loop)
@@ -100,7 +100,7 @@ def _time(fn):
 
 def closed_loop_run(duration: float = 8.0) -> tuple[float, float]:
     """(SciPy time, this code's time) of one clipped-optimal run at 15.5 m/s."""
-    cfg, loop, x0 = _setup(duration)
+    cfg, loop, x0 = _setup()
     sim = cfg.simulation
     args = (15.5, x0, duration, sim.sample_rate, sim.rtol, sim.atol)
     ref = _numpy_clipped(loop, *args)
@@ -129,7 +129,7 @@ def _many(loop, speeds, x0, duration, fs, rtol, atol):
 
 def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
     """(64 sequential calls, one vmapped call) of clipped-optimal runs at ``n`` speeds."""
-    cfg, loop, x0 = _setup(duration)
+    cfg, loop, x0 = _setup()
     sim = cfg.simulation
     speeds = np.linspace(10.0, 16.0, n)
     rest = (jnp.asarray(x0), duration, sim.sample_rate, sim.rtol, sim.atol)

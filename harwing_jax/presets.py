@@ -48,13 +48,13 @@ CALIBRATED_STIFFNESS_FACTOR = 2017.7982304010
 EQ26_VISCOUS_SIZE = 4.1741919459
 
 LEVER_ARM = 0.2
-"""r_D, m. SPEC 6 suggests 1 m; there the saturated 0 V Bouc-Wen moment (alpha_a z_u r_D =
-3.87 N m) holds the aileron of this wing still at the paper's 10 degree initial amplitude:
-every MR scheme then gives the same slowly decaying energy (growth -0.003 to -0.009 1/s at
-12-18 m/s, whatever the voltage law), so the 'growth >= 0' criterion measures friction
-locking, not control. At 0.2 m (0.77 N m) the aileron moves, the voltage law matters, and
-the MR dampers still change the flutter speed by several m/s; the README's sensitivity
-table shows 0.05, 0.2 and 1 m."""
+"""r_D, m. SPEC 6 suggests 1 m. There the 0 V Bouc-Wen friction (alpha_a z_u r_D = 3.87 N m)
+alone holds the aileron at the paper's 10 degree initial deflection (at 16 m/s its rate over
+the last half of the run stays below 1e-5 rad/s): clipped-optimal and Vmax then decay at every
+speed up to 31 m/s, so the 'growth >= 0' criterion measures friction locking. At 0.2 m (0.77
+N m at 0 V) the 0 V damper no longer holds the 10 degree aileron (mr-off flutters at 14.97
+m/s) and every MR scheme has a flutter speed to compare; the README's sensitivity table gives
+0.05 to 1 m."""
 
 
 def _mr() -> MRDamper:

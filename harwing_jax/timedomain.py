@@ -18,8 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .api import _arrays, _prepare, flutter
-from .control import closed_loop
+from .api import _arrays, _closed_loop, _prepare, flutter
 from .control.closed_loop import ClosedLoop
 from .params import Config
 from .simulate import History, growth_rate, replace_controller, run
@@ -70,7 +69,7 @@ def initial_state(cfg: Config, loop: ClosedLoop) -> np.ndarray:
     controller start at rest."""
     base = flutter(cfg)
     speed = base.flutter_speed_m_s if base.found else float(cfg.flutter.speed_max)
-    open_loop = closed_loop(_arrays(cfg.parameters), _prepare(cfg, "none"), "modal").plant
+    open_loop = _closed_loop(_arrays(cfg.parameters), _prepare(cfg, "none"), "modal").plant
     A = np.asarray(open_loop.state_matrix(speed))
     lam, vectors = np.linalg.eig(A)
     oscillatory = np.abs(lam.imag) > 1e-9 * np.abs(lam)
@@ -86,7 +85,7 @@ def initial_state(cfg: Config, loop: ClosedLoop) -> np.ndarray:
 
 
 def _loop(cfg: Config, control) -> ClosedLoop:
-    return closed_loop(_arrays(cfg.parameters), control, "modal")
+    return _closed_loop(_arrays(cfg.parameters), control, "modal")
 
 
 @eqx.filter_jit
@@ -178,23 +177,30 @@ def _rates(loop, speeds, x0, duration, sample_rate, rtol, atol):
     return jax.vmap(one)(loops, speeds)
 
 
-def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.ndarray:
-    """Energy growth rates (1/s) of runs at each speed, one vmapped call; NaN where a run
-    failed, +inf where it diverged."""
-    control = _prepare(cfg, control)
-    speeds = np.asarray(speeds, dtype=float).reshape(-1)
-    for u in speeds:
-        _check_speed(float(u), "speeds")
+def _runner(cfg: Config, control, duration=None):
+    """speeds -> growth rates of ``cfg`` closed by ``control``: the loop, the initial state
+    and the settings resolved once, so that a bisection pays only for its runs."""
     sim = cfg.simulation
     duration, rate = _check_duration(
         sim.duration if duration is None else duration, sim.sample_rate
     )
     loop = _loop(cfg, control)
-    x0 = initial_state(cfg, loop)
-    rates, _ = _rates(
-        loop, jnp.asarray(speeds), jnp.asarray(x0), duration, rate, sim.rtol, sim.atol
-    )
-    return np.asarray(rates)
+    x0 = jnp.asarray(initial_state(cfg, loop))
+
+    def rates(speeds) -> np.ndarray:
+        speeds = np.asarray(speeds, dtype=float).reshape(-1)
+        for u in speeds:
+            _check_speed(float(u), "speeds")
+        out, _ = _rates(loop, jnp.asarray(speeds), x0, duration, rate, sim.rtol, sim.atol)
+        return np.asarray(out)
+
+    return rates
+
+
+def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.ndarray:
+    """Energy growth rates (1/s) of runs at each speed, one vmapped call; NaN where a run
+    failed, +inf where it diverged."""
+    return _runner(cfg, _prepare(cfg, control), duration)(speeds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,8 +221,8 @@ def semi_active_flutter(
 ) -> SemiActiveFlutter:
     """Growth rates on a vmapped grid of speeds, then bisection of the first bracket to
     BISECTION_TOLERANCE. The grid spans [0.8, 2.5] times the uncontrolled flutter speed
-    unless given. A failed run counts as not decaying only if it diverged; a solver failure
-    inside the bracket is reported in ``reason``."""
+    unless given. A diverged run grows; a run whose solver failed counts as not decaying
+    too (the conservative reading), and ``reason`` names the speeds where that happened."""
     control = _prepare(cfg, control)
     if speed_min is None or speed_max is None:
         base = flutter(cfg)
@@ -227,7 +233,8 @@ def semi_active_flutter(
     if not hi > lo:
         raise ValueError(f"speed_max = {hi} is invalid: must exceed speed_min = {lo}")
     grid = np.linspace(lo, hi, n_grid)
-    rates = growth_rates(cfg, grid, control)
+    growth = _runner(cfg, control)
+    rates = growth(grid)
     if progress:
         progress(f"{control.name}: growth rates on {n_grid} speeds in [{lo:.3g}, {hi:.3g}] m/s")
     grows = ~(rates < 0)  # NaN (failure) counts as not decaying, conservatively
@@ -253,10 +260,17 @@ def semi_active_flutter(
         )
     k = int(np.argmax(grows))
     a, b = float(grid[k - 1]), float(grid[k])
+    failed = [b] if np.isnan(rates[k]) else []
     while b - a > BISECTION_TOLERANCE:
         mid = 0.5 * (a + b)
-        r = growth_rates(cfg, [mid], control)[0]
+        r = growth(mid)[0]
+        if np.isnan(r):
+            failed.append(mid)
         a, b = (mid, b) if r < 0 else (a, mid)
+    reason = "found"
+    if failed:
+        speeds = ", ".join(f"{u:.4g}" for u in failed)
+        reason = f"found; the solver failed at {speeds} m/s, counted as not decaying"
     return SemiActiveFlutter(
-        control.name, True, "found", 0.5 * (a + b), (a, b), grid.tolist(), rates.tolist()
+        control.name, True, reason, 0.5 * (a + b), (a, b), grid.tolist(), rates.tolist()
     )

@@ -128,7 +128,7 @@ def test_scalar_viscous_size_broadcasts():
 def test_positions_change_keeps_equal_base_viscous_size():
     # hu-zhou-2007 has viscous_size [5, 5]: all equal, so it broadcasts.
     cfg = load_config(sets=["dampers.positions=[1.0, 2.0, 3.0]"])
-    np.testing.assert_array_equal(cfg.dampers.viscous_size, [5.0, 5.0, 5.0])
+    np.testing.assert_array_equal(cfg.dampers.viscous_size, [presets.EQ26_VISCOUS_SIZE] * 3)
     assert cfg.dampers.n_dampers == 3
 
 
@@ -440,7 +440,9 @@ def test_flat_float_keys_and_get_value():
     assert get_value(cfg, "wing.mass") == cfg.wing.mass
     assert get_value(cfg, "dampers.positions[1]") == 4.0
     assert math.isclose(get_value(cfg, "dampers.positions[0]"), 4.0 / 3.0)
-    np.testing.assert_array_equal(get_value(cfg, "dampers.viscous_size"), [5.0, 5.0])
+    np.testing.assert_array_equal(
+        get_value(cfg, "dampers.viscous_size"), [presets.EQ26_VISCOUS_SIZE] * 2
+    )
     assert get_value(cfg, "model.n_strips") == 20
     assert flat_float_keys(presets.goland())[-2:] == ["dampers.lever_arm", "dampers.v_max"]
 

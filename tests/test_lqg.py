@@ -96,7 +96,10 @@ def test_fixed_design_speed_and_only_ratios_matter(cfg, plant):
     np.testing.assert_array_equal(
         lqr_gain(plant, 15.0, fixed), lqr_gain(plant, 12.5, cfg.parameters.control)
     )
-    scaled = control_with(cfg, state_weight=10.0, input_weight=10.0)
+    base = cfg.parameters.control
+    scaled = control_with(
+        cfg, state_weight=10.0 * base.state_weight, input_weight=10.0 * base.input_weight
+    )
     np.testing.assert_allclose(
         lqr_gain(plant, 12.5, scaled), lqr_gain(plant, 12.5, cfg.parameters.control), rtol=1e-9
     )
@@ -251,7 +254,9 @@ def test_active_scheme_raises_the_flutter_speed(cfg):
     assert api._states(cfg, Active()) == 96
     fixed = dataclasses.replace(cfg, control=control_with(cfg, design_speed=12.5))
     rep = api.flutter(fixed, "active")
-    assert rep.found and 14.0 < rep.flutter_speed_m_s < 17.0  # 15.22 m/s when written
+    # Above the uncontrolled 12.5 m/s: 15.22 m/s with weights 1/1 when written, 17.73 m/s
+    # with the Bryson's-rule defaults.
+    assert rep.found and 16.0 < rep.flutter_speed_m_s < 19.0
     # Scheduled on the airspeed, with the exact plant: stable wherever the design exists
     # (separation principle), so no flutter in the preset's range.
     rep = api.flutter(cfg, "active")

@@ -29,14 +29,26 @@ RTOL = 1e-12
 GRADIENT_RTOL = 1e-8
 
 
-def _flexible_aileron():
+PIN_VISCOUS_SIZE = 5.0
+"""dampers.viscous_size of the pinned commit (then the preset's placeholder; since issue 7
+the preset holds the Eq. 26 fit). The pinned configurations keep it, so that a change of
+default does not pass for a change of behaviour."""
+
+
+def _hu_zhou_2007():
     c = presets.hu_zhou_2007()
+    size = np.full(c.dampers.n_dampers, PIN_VISCOUS_SIZE)
+    return dataclasses.replace(c, dampers=dataclasses.replace(c.dampers, viscous_size=size))
+
+
+def _flexible_aileron():
+    c = _hu_zhou_2007()
     c = dataclasses.replace(c, model=dataclasses.replace(c.model, n_aileron=2))
     return dataclasses.replace(c, wing=dataclasses.replace(c.wing, hinge_stiffness=50.0))
 
 
 CONFIGS = {
-    "hu-zhou-2007": presets.hu_zhou_2007,
+    "hu-zhou-2007": _hu_zhou_2007,
     "hu-zhou-2007-literal": presets.hu_zhou_2007_literal,
     "goland": presets.goland,
     "typical-section": presets.typical_section,

@@ -15,7 +15,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..devices import IdealActuator, NoDevice, ViscousDamper
-from ..model import Plant, assemble
+from ..model import Plant, assemble, plant_states
 from ..params import Parameters
 from .base import NoControl
 from .closed_loop import ClosedLoop
@@ -101,8 +101,7 @@ class Active(AbstractControl):
     acts_on_hinge: ClassVar[bool] = True
 
     def extra_states(self, parameters, lag="strips"):
-        m = parameters.model
-        return 2 * m.n_dof + 2 * (m.n_strips if lag == "strips" else m.n_dof)
+        return plant_states(parameters.model, lag)  # the LQG estimate copies the plant
 
     def build(self, parameters, plant):
         return ClosedLoop(plant=plant, device=IdealActuator(), controller=LQG(parameters.control))

@@ -142,7 +142,7 @@ class FixedLQG(AbstractController):
 
     def state_rate(self, plant, speed, x, state, moment):
         # The sensors read the plant in the loop; the prediction uses the estimator's model.
-        innovation = plant.measurement() @ x - self.model_output @ state
+        innovation = plant.measure(x) - self.model_output @ state
         return (
             self.model_state @ state + self.model_input @ moment + self.estimator_gain @ innovation
         )

@@ -12,6 +12,7 @@ from typing import ClassVar
 import jax.numpy as jnp
 
 from ..devices.mr_damper import MRHingeDamper
+from ..model import plant_states
 from .closed_loop import ClosedLoop
 from .laws import AbstractControl
 from .lqg import LQG
@@ -36,8 +37,7 @@ class Clipped(AbstractControl):
     acts_on_hinge: ClassVar[bool] = True
 
     def extra_states(self, parameters, lag="strips"):
-        m = parameters.model
-        return 2 * m.n_dof + 2 * (m.n_strips if lag == "strips" else m.n_dof)
+        return plant_states(parameters.model, lag)  # the LQG estimate copies the plant
 
     def build(self, parameters, plant):
         law = ClippedOptimal(

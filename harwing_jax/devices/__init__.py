@@ -1,4 +1,4 @@
-"""Hinge devices at the damper stations (viscous now; the Bouc-Wen MR damper next)."""
+"""Hinge devices at the damper stations: viscous dampers, Bouc-Wen MR dampers, ideal actuators."""
 
 from .actuator import IdealActuator as IdealActuator
 from .base import AbstractHingeDevice as AbstractHingeDevice

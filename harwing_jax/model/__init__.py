@@ -8,6 +8,7 @@ from .aeroelastic import Plant as Plant
 from .aeroelastic import assemble as assemble
 from .aeroelastic import compact_lag as compact_lag
 from .aeroelastic import generalized_aero as generalized_aero
+from .aeroelastic import plant_states as plant_states
 from .aeroelastic import strip_stations as strip_stations
 from .structure import StructuralModel as StructuralModel
 from .structure import mode_shapes as mode_shapes

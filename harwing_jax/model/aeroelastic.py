@@ -72,6 +72,11 @@ class GeneralizedAero(eqx.Module):
 LAG_REALIZATIONS = ("strips", "modal")
 
 
+def plant_states(model: Model, lag: str = "strips") -> int:
+    """States of the plant X = (q, qdot, lag) in the given lag realization."""
+    return 2 * model.n_dof + 2 * (model.n_strips if lag == "strips" else model.n_dof)
+
+
 def compact_lag(model: Model) -> str:
     """The realization with fewer lag states for this discretisation."""
     return "modal" if model.n_dof < model.n_strips else "strips"
@@ -182,6 +187,11 @@ class Plant(eqx.Module):
         """The sensors of SPEC 7: tip plunge (m), tip pitch (rad), and the aileron deflection
         (rad) at each damper, in that order (2 + n_dampers rows)."""
         return self._on(self.q, jnp.concatenate([self.tip_shapes, self.damper_shapes]))
+
+    def measure(self, x: Float[Array, " n_states"]) -> Float[Array, " n_outputs"]:
+        """``measurement() @ x`` without forming the sparse matrix: what a right-hand side
+        evaluated at every solver stage should call."""
+        return jnp.concatenate([self.tip_shapes @ x[self.q], self.damper_shapes @ x[self.q]])
 
     def structural_energy_weight(self) -> Float[Array, "n_states n_states"]:
         """blkdiag(K_s, M_s, 0): X^T W X / 2 is the structural energy (SPEC 7)."""
