@@ -32,6 +32,7 @@ from .model import compact_lag, plant_states
 from .model.aerodynamics import JONES_POLES
 from .params import Config, Parameters, scale_stiffness
 from .resources import check_memory, grid_size, sweep_chunk
+from .rules import Real, float_vector
 
 __all__ = [
     "Calibration",
@@ -41,6 +42,7 @@ __all__ = [
     "flutter",
     "flutter_point",
     "flutter_speed_gradient",
+    "flutter_with_gradient",
     "report",
     "search",
     "sweep",
@@ -111,9 +113,15 @@ def _arrays(parameters: Parameters) -> Parameters:
     )
 
 
-def _prepare(cfg: Config, control) -> AbstractControl:
+def _prepare(cfg: Config, control, *, linear: bool = True) -> AbstractControl:
+    """Validate ``cfg`` and resolve ``control``; ``linear``: the caller needs a state matrix."""
     validate(cfg)
     control = control_named(control)
+    if linear and not control.linear:
+        raise ValueError(
+            f"control: {control.name!r} is nonlinear and has no state matrix; its flutter "
+            "speed comes from time-domain runs (harwing_jax.timedomain.semi_active_flutter)"
+        )
     control.check(cfg.parameters)
     return control
 
@@ -244,15 +252,7 @@ def flutter_speed_gradient(cfg: Config, control="none", *, speed_min=None, speed
 
 
 def _check_target_speed(target_speed) -> float:
-    if (
-        not isinstance(target_speed, numbers.Real)
-        or isinstance(target_speed, bool)
-        or not (math.isfinite(target_speed) and target_speed > 0)
-    ):
-        raise ValueError(
-            f"target_speed = {target_speed!r} is invalid: must be a finite speed > 0 (m/s)"
-        )
-    return float(target_speed)
+    return float(Real(gt=0).check("target_speed", target_speed, "m/s"))
 
 
 _calibrate = eqx.filter_jit(calibrate_stiffness)
@@ -324,11 +324,8 @@ def _check_devices(devices) -> int:
 
 
 def _check_speeds(speeds) -> np.ndarray:
-    try:
-        speeds = np.asarray(speeds, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("speeds: must be a list of speeds in m/s") from None
-    if speeds.ndim != 1 or speeds.shape[0] < 2:
+    speeds = float_vector("speeds", speeds, "m/s")
+    if speeds.shape[0] < 2:
         raise ValueError("speeds: need at least two speeds (MIN MAX N with N >= 2)")
     if not (np.all(np.isfinite(speeds)) and np.all(speeds >= 0)):
         raise ValueError("speeds: every speed must be finite and >= 0 m/s")

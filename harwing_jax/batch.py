@@ -29,7 +29,7 @@ from .config.schema import flat_float_keys, get_value
 from .model import compact_lag
 from .params import Config
 from .resources import check_memory
-from .rules import Real, Reals
+from .rules import Real, Reals, float_vector
 
 __all__ = ["BatchReport", "flutter_batch", "vary", "with_value"]
 
@@ -149,6 +149,8 @@ def _member_values(stacked, name: str) -> np.ndarray:
 
 def with_value(cfg: Config, name: str, value: float) -> Config:
     """``cfg`` with the float key ``name`` (``section.key`` or ``section.key[i]``) set."""
+    if not isinstance(name, str):
+        raise ValueError(f"name: expected a 'section.key' string, got {name!r}")
     base, _, index = name.partition("[")
     key = key_named(base)
     if key.static or not isinstance(key.rule, Real | Reals):
@@ -182,7 +184,7 @@ def vary(
 ) -> BatchReport:
     """A parameter study: the flutter of ``cfg`` with the float key ``name`` at each value
     (every value is validated as the key's own)."""
-    values = np.asarray(values, dtype=float).reshape(-1)
+    values = float_vector("values", values)
     configs = [with_value(cfg, name, float(v)) for v in values]
     return flutter_batch(
         configs, control, gradient=gradient, speed_min=speed_min, speed_max=speed_max

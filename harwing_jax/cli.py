@@ -37,7 +37,11 @@ FLAGS = {
     "cycles": "--cycles",
     "speed": "--speed",
     "simulation.duration": "--duration",
+    "sets": "--set",
+    "out": "--out",
 }
+"""A dotted key is named wherever it appears; an argument name (no dot: ``speed``, ``out``)
+only where a message starts with it, since the same word also occurs in prose."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -162,7 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
-    p = sub.add_parser("reproduce", help="regenerate the paper's figures and the comparison table")
+    p = sub.add_parser(
+        "reproduce",
+        help="regenerate the paper's figures and the comparison table",
+        description="Recomputes every number of the reproduction table and writes report.md, "
+        "result.json, config.toml, arrays.npz and the figures (fig3/, literal/, "
+        "time_*/) into --out (default harwing-results); prints the table.",
+    )
     _common(p)
     p.set_defaults(out="harwing-results")
     return parser
@@ -223,11 +233,12 @@ def cmd_vary(args, cfg) -> dict:
 def cmd_flutter(args) -> dict:
     from .api import flutter, flutter_with_gradient
     from .config import flat_float_keys, get_value
+    from .control import NONLINEAR_NAMES
 
     cfg = _load(args)
     if args.vary:
         return cmd_vary(args, cfg)
-    if args.control in cli_time.NONLINEAR:
+    if args.control in NONLINEAR_NAMES:
         return cli_time.flutter_nonlinear(args, cfg, _design(cfg), _write)
     if args.gradient:
         rep, grad = flutter_with_gradient(cfg, args.control)
@@ -365,7 +376,9 @@ def _with_flags(message: str, args) -> str:
         dest = flag.lstrip("-").replace("-", "_")
         if getattr(args, dest, None) is None and dest != "devices":
             continue
-        message = re.sub(rf"(?<![\w.-]){re.escape(key)}(?![\w])", f"{key} ({flag})", message)
+        k = re.escape(key)
+        pattern = rf"(?<![\w.-]){k}(?![\w])" if "." in key else rf"^{k}(?=[:=\[ ])"
+        message = re.sub(pattern, f"{key} ({flag})", message)
     return message
 
 

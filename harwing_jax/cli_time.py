@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["NONLINEAR", "add_parsers", "cmd_damper_loop", "cmd_simulate", "flutter_nonlinear"]
-
-NONLINEAR = ("clipped", "mr-off", "mr-on")
-"""Schemes without a state matrix: their flutter speed comes from runs (SPEC 8)."""
+__all__ = ["add_parsers", "cmd_damper_loop", "cmd_simulate", "flutter_nonlinear"]
 
 GROWTH_HELP = (
     "growth_rate_per_s is d ln E/dt of the structural-energy envelope E over the last half "

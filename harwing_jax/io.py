@@ -90,12 +90,12 @@ def check_out(out) -> pathlib.Path:
     directory that can be written."""
     out = pathlib.Path(out)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out: {out} exists and is not a directory")
+        raise ValueError(f"out: {out} exists and is not a directory")
     parent = out.parent if not out.exists() else out
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise ValueError(f"--out: cannot create or write {out} (no write access to {parent})")
+        raise ValueError(f"out: cannot create or write {out} (no write access to {parent})")
     return out
 
 

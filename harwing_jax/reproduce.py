@@ -19,6 +19,7 @@ import numpy as np
 from . import presets
 from .api import FlutterReport, calibrate, flutter, sweep
 from .config import to_toml
+from .control import NONLINEAR_NAMES
 from .io import write_run, write_text
 from .params import Config
 
@@ -174,7 +175,7 @@ def _stage_control(cfg: Config, progress) -> tuple[dict, list[Row]]:
     fixed = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, design_speed=u0))
     active_fixed, active = flutter(fixed, "active"), flutter(cfg, "active")
     semi = {}
-    for name in ("clipped", "mr-off", "mr-on"):
+    for name in NONLINEAR_NAMES:
         progress(f"{name}: growth rates of time-domain runs, then bisection")
         semi[name] = semi_active_flutter(cfg, name)
     size = float(np.asarray(cfg.dampers.viscous_size)[0])

@@ -33,6 +33,7 @@ __all__ = [
     "rule_of",
     "unit_of",
     "describe",
+    "float_vector",
     "is_tracer",
 ]
 
@@ -234,6 +235,19 @@ class Reals(Rule):
                     f"{key}[{i}] = {_fmt(x)} is invalid: must be >= {_fmt(self.ge)}{_units(unit)}"
                 )
         return value
+
+
+def float_vector(name: str, values: Any, unit: str = "") -> np.ndarray:
+    """``values`` (a number or a sequence of them) as a 1-D float64 array; a ValueError that
+    names the argument for anything else (strings, ragged or nested lists, huge integers)."""
+    if isinstance(values, str | bytes):
+        raise ValueError(f"{name}: expected numbers{_units(unit)}, got {describe(values)}")
+    try:
+        return np.asarray(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError, OverflowError, RecursionError):
+        raise ValueError(
+            f"{name}: expected numbers{_units(unit)}, got {describe(values)}"
+        ) from None
 
 
 def _as_int(value: Any) -> Any:

@@ -21,6 +21,7 @@ import numpy as np
 from .api import _arrays, _closed_loop, _prepare, flutter
 from .control.closed_loop import ClosedLoop
 from .params import Config
+from .rules import float_vector
 from .simulate import History, growth_rate, replace_controller, run
 
 __all__ = [
@@ -129,7 +130,7 @@ def simulate(
     """Run ``cfg`` closed by ``control`` at ``speed`` (m/s) from SPEC 8's initial condition.
 
     FloatingPointError when the solver fails (its step limit or a non-finite state)."""
-    control = _prepare(cfg, control)
+    control = _prepare(cfg, control, linear=False)
     speed = _check_speed(speed)
     sim = cfg.simulation
     duration, sample_rate = _check_duration(
@@ -188,7 +189,7 @@ def _runner(cfg: Config, control, duration=None):
     x0 = jnp.asarray(initial_state(cfg, loop))
 
     def rates(speeds) -> np.ndarray:
-        speeds = np.asarray(speeds, dtype=float).reshape(-1)
+        speeds = float_vector("speeds", speeds, "m/s")
         for u in speeds:
             _check_speed(float(u), "speeds")
         out, _ = _rates(loop, jnp.asarray(speeds), x0, duration, rate, sim.rtol, sim.atol)
@@ -200,7 +201,8 @@ def _runner(cfg: Config, control, duration=None):
 def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.ndarray:
     """Energy growth rates (1/s) of runs at each speed, one vmapped call; NaN where a run
     failed, +inf where it diverged."""
-    return _runner(cfg, _prepare(cfg, control), duration)(speeds)
+    speeds = float_vector("speeds", speeds, "m/s")  # before the loop is built
+    return _runner(cfg, _prepare(cfg, control, linear=False), duration)(speeds)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +225,7 @@ def semi_active_flutter(
     BISECTION_TOLERANCE. The grid spans [0.8, 2.5] times the uncontrolled flutter speed
     unless given. A diverged run grows; a run whose solver failed counts as not decaying
     too (the conservative reading), and ``reason`` names the speeds where that happened."""
-    control = _prepare(cfg, control)
+    control = _prepare(cfg, control, linear=False)
     if speed_min is None or speed_max is None:
         base = flutter(cfg)
         ref = base.flutter_speed_m_s if base.found else float(cfg.flutter.speed_max) / 2.5

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from harwing_jax import api, cli, config, presets
+from harwing_jax import api, batch, cli, config, presets, timedomain
 from harwing_jax.config import validation as validate_module
 from harwing_jax.control import (
     AbstractController,
@@ -48,7 +48,7 @@ def test_plant_slices_and_selectors(flexible):
         slice(n, 2 * n),
         slice(2 * n, plant.n_states),
     )
-    assert plant.n_lag == 2 * cfg.model.n_strips
+    assert plant.lag.stop - plant.lag.start == 2 * cfg.model.n_strips
     x = jax.random.normal(jax.random.key(0), (plant.n_states,))
     A = mode_shapes(cfg.wing, cfg.model, jnp.asarray(cfg.dampers.positions))[0]
     tip = mode_shapes(cfg.wing, cfg.model, jnp.asarray([cfg.wing.semispan]))[0][0]
@@ -119,6 +119,10 @@ def test_algebraic_loop_and_nonlinear_devices_are_refused(flexible):
 
     with pytest.raises(ValueError, match="algebraic loop"):
         ClosedLoop(plant, Feedthrough(), ReadsMoment())
+    with pytest.raises(ValueError, match="^device: expected a AbstractHingeDevice"):
+        ClosedLoop(plant, object(), NoControl())
+    with pytest.raises(ValueError, match="^controller: expected a AbstractController"):
+        ClosedLoop(plant, NoDevice(), "lqg")
 
     class Nonlinear(NoDevice):
         def linear_gains(self, n_dampers):
@@ -195,8 +199,8 @@ def test_each_entry_point_validates_once(monkeypatch):
 @pytest.mark.parametrize(
     ("call", "key"),
     [
-        (lambda: config.load_config(sets=[123]), "--set"),
-        (lambda: config.load_config(sets=None), "--set"),
+        (lambda: config.load_config(sets=[123]), "sets"),
+        (lambda: config.load_config(sets=None), "sets"),
         (lambda: config.load_config(preset=3), "preset"),
         (lambda: config.load_config(file=3), "config"),
         (lambda: api.flutter(presets.hu_zhou_2007(), speed_min="1"), "flutter.speed_min"),
@@ -206,6 +210,15 @@ def test_each_entry_point_validates_once(monkeypatch):
         (lambda: api.sweep(presets.hu_zhou_2007(), "fast"), "speeds"),
         (lambda: api.sweep(presets.hu_zhou_2007(), [1.0, 2.0], devices=1.5), "devices"),
         (lambda: api.calibrate(presets.hu_zhou_2007_literal(), "12.5"), "target_speed"),
+        (lambda: api.calibrate(presets.hu_zhou_2007_literal(), 10**400), "target_speed"),
+        (lambda: api.flutter(presets.hu_zhou_2007(), control=["passive"]), "control"),
+        (lambda: api.flutter(presets.hu_zhou_2007(), control="clipped"), "control"),
+        (lambda: api.sweep(presets.hu_zhou_2007(), [10**400, 1.0]), "speeds"),
+        (lambda: api.sweep(presets.hu_zhou_2007(), [[1.0], [2.0, 3.0]]), "speeds"),
+        (lambda: batch.vary(presets.hu_zhou_2007(), 3, [1.0, 1.1]), "name"),
+        (lambda: batch.vary(presets.hu_zhou_2007(), "air.density", "a"), "values"),
+        (lambda: timedomain.growth_rates(presets.hu_zhou_2007(), "a"), "speeds"),
+        (lambda: config.to_toml(None), "config"),
         (
             lambda: validate_module.validate(with_model(presets.goland(), n_strips=10**400)),
             "model",
@@ -262,7 +275,33 @@ def _imports(path: pathlib.Path) -> set[str]:
     return out
 
 
-@pytest.mark.parametrize("layer", ["model", "devices", "control", "analysis", "design"])
+def test_the_package_imports_have_no_cycle():
+    """Imports inside functions count too: a deferred import is still a dependency."""
+    import graphlib
+
+    modules = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.ImportFrom) and node.level):
+                continue
+            base = package.split(".")[: len(package.split(".")) - node.level + 1]
+            target = ".".join(base + ([node.module] if node.module else []))
+            if node.module:  # `from . import x` needs module x, not all of the package
+                deps.add(target)
+            deps.update(f"{target}.{a.name}" for a in node.names)
+        graph[name] = {d for d in deps if d in modules and d != name}
+    graphlib.TopologicalSorter(graph).prepare()  # CycleError names the cycle
+
+
+@pytest.mark.parametrize(
+    "layer", ["model", "devices", "control", "analysis", "simulate", "design"]
+)
 def test_numerics_do_not_import_the_configuration_layer(layer):
     for path in (PACKAGE / layer).glob("*.py"):
         for name in _imports(path):
@@ -278,3 +317,28 @@ def test_plots_import_no_jax():
 def test_no_module_is_longer_than_450_lines():
     for path in PACKAGE.rglob("*.py"):
         assert len(path.read_text().splitlines()) <= 450, path
+
+
+def test_every_re_export_is_public_where_it_is_defined():
+    """``from .mod import X as X`` in a package's ``__init__`` re-exports X: X must be in
+    ``mod.__all__`` too, and every name of an ``__all__`` must exist."""
+    import importlib
+
+    root = pathlib.Path(api.__file__).parent
+    for init in root.rglob("__init__.py"):
+        package = ".".join(("harwing_jax", *init.parent.relative_to(root).parts))
+        for node in ast.parse(init.read_text()).body:
+            if not (isinstance(node, ast.ImportFrom) and node.level == 1 and node.module):
+                continue
+            module = importlib.import_module(f"{package}.{node.module}")
+            if hasattr(module, "__path__"):  # a subpackage: its own re-exports are checked
+                continue
+            public = getattr(module, "__all__", None)
+            assert public is not None, f"{module.__name__} has no __all__"
+            for alias in node.names:
+                assert alias.name in public, f"{package} re-exports {module.__name__}.{alias.name}"
+    for path in root.rglob("*.py"):
+        name = ".".join(("harwing_jax", *path.relative_to(root).with_suffix("").parts))
+        module = importlib.import_module(name.removesuffix(".__init__"))
+        for item in getattr(module, "__all__", ()):
+            assert hasattr(module, item), f"{module.__name__}.__all__ names missing {item}"

@@ -324,6 +324,10 @@ def test_non_finite_system_is_reported_not_hidden():
     cp = critical_point(_Broken(), 0.1, 5.0, 10)
     assert int(cp.flutter_status) == FlutterStatus.NON_FINITE
     assert np.isnan(float(cp.flutter_speed))
+    with pytest.raises(Exception, match="non-finite"):  # throw: raised, not reported
+        jax.block_until_ready(critical_point(_Broken(), 0.1, 5.0, 10, throw=True).flutter_speed)
+    found = critical_point(_Rotating(*map(jnp.asarray, (2.0, 3.0, 0.7))), 0.1, 5.0, 50, throw=True)
+    assert float(found.flutter_speed) == pytest.approx(np.sqrt(2.0), rel=1e-14)
 
 
 def test_regression_pins(goland, literal):

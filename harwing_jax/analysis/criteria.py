@@ -3,8 +3,8 @@ the analyses and the plots.
 
 Every decision is relative to the eigenvalue it is about, never to the rest of the spectrum:
 one very stiff mode (a huge eigenvalue) must not hide or fake the crossing of a soft one.
-Written against the array API that NumPy and jax.numpy share, so the plotting code can use it
-on saved sweeps without importing JAX.
+Written against the array API that NumPy and jax.numpy share, so the plots apply the same
+test to saved NumPy sweeps; this module imports nothing (its package imports JAX).
 """
 
 from __future__ import annotations

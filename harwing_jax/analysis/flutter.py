@@ -234,6 +234,8 @@ def critical_point(
     Ud = jnp.where(d_status == FlutterStatus.FOUND, div.speed, jnp.nan)
     if throw:
         U = eqx.error_if(U, ~finite, FlutterStatus.NON_FINITE.message)
+        stuck = f_status == FlutterStatus.NOT_CONVERGED
+        U = eqx.error_if(U, stuck, FlutterStatus.NOT_CONVERGED.message)
     solves = 2 * (n_speeds + flut.probes) + 3 * (flut.probes > 0) + 2 * div.converged
     return CriticalPoint(
         flutter_speed=U,

@@ -101,7 +101,7 @@ _SET_RE = re.compile(r"^\s*([^=\s]+)\s*=(.*)$", re.DOTALL)
 def parse_set(text: Any) -> tuple[Key, Any]:
     """`SECTION.KEY=VALUE`, VALUE read as a TOML value: (key, raw value)."""
     if not isinstance(text, str):
-        raise ValueError(f"--set: expected a SECTION.KEY=VALUE string, got {describe(text)}")
+        raise ValueError(f"sets: expected a SECTION.KEY=VALUE string, got {describe(text)}")
     match = _SET_RE.match(text)
     if not match:
         raise ValueError(f"{text.strip()}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
@@ -165,7 +165,7 @@ def load_config(
         sets = [sets]  # a single string would otherwise be split into characters
     if not isinstance(sets, Sequence):
         raise ValueError(
-            f"--set: expected a list of SECTION.KEY=VALUE strings, got {describe(sets)}"
+            f"sets: expected a list of SECTION.KEY=VALUE strings, got {describe(sets)}"
         )
     overrides: list[tuple[Key, Any]] = []
     if file is not None:
@@ -216,6 +216,8 @@ def to_toml(cfg: Config) -> str:
     ``cfg.name`` when that names a preset (else the default preset, with a comment); only
     ``control.design_speed`` is omitted when absent (scheduled), since TOML has no null.
     """
+    if not isinstance(cfg, Config):
+        raise ValueError(f"config: expected a harwing_jax Config, got {type(cfg).__name__}")
     lines = []
     if cfg.name in PRESETS:
         lines.append(f"preset = {_toml_value(cfg.name)}")

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..params import Config
-from ..rules import Real, Reals, Rule, rule_of, unit_of
+from ..rules import Real, Reals, Rule, describe, rule_of, unit_of
 
 __all__ = [
     "GRADIENT_SECTIONS",
@@ -114,6 +114,8 @@ def unknown(section: str, key: str | None) -> ValueError:
 
 def key_named(name: str) -> Key:
     """The Key of ``section.key``; ValueError with a suggestion otherwise."""
+    if not isinstance(name, str):
+        raise ValueError(f"key: expected a 'section.key' string, got {describe(name)}")
     if name in _by_name():
         return _by_name()[name]
     section, _, key = name.partition(".")

@@ -6,13 +6,11 @@ from .base import LinearController as LinearController
 from .base import NoControl as NoControl
 from .base import StaticGain as StaticGain
 from .closed_loop import ClosedLoop as ClosedLoop
-from .laws import CONTROL_NAMES as CONTROL_NAMES
 from .laws import AbstractControl as AbstractControl
 from .laws import Active as Active
 from .laws import Passive as Passive
 from .laws import Uncontrolled as Uncontrolled
 from .laws import closed_loop as closed_loop
-from .laws import control_named as control_named
 from .lqg import LQG as LQG
 from .lqg import FixedLQG as FixedLQG
 from .lqg import ViscousFit as ViscousFit
@@ -26,3 +24,6 @@ from .lqg import lqr_gain as lqr_gain
 from .riccati import CareInfo as CareInfo
 from .riccati import solve_care as solve_care
 from .riccati import solve_lyapunov as solve_lyapunov
+from .schemes import CONTROL_NAMES as CONTROL_NAMES
+from .schemes import NONLINEAR_NAMES as NONLINEAR_NAMES
+from .schemes import control_named as control_named

@@ -31,6 +31,15 @@ class ClosedLoop(eqx.Module):
     controller: AbstractController
 
     def __check_init__(self):
+        for name, value, kind in (
+            ("plant", self.plant, Plant),
+            ("device", self.device, AbstractHingeDevice),
+            ("controller", self.controller, AbstractController),
+        ):
+            if not isinstance(value, kind):
+                raise ValueError(
+                    f"{name}: expected a {kind.__name__}, got a {type(value).__name__}"
+                )
         if self.device.feedthrough and self.controller.reads_moment:
             raise ValueError(
                 f"control: {type(self.controller).__name__} reads the hinge moment that "

@@ -3,7 +3,7 @@
 A scheme says which device sits at the damper stations and which controller commands it,
 both built from the run's :class:`~harwing_jax.params.Parameters`. The names the command line
 and the TOML use (``none``, ``passive``, ...) become these objects in one place,
-:func:`control_named`; below that, nothing branches on a name.
+:func:`harwing_jax.control.schemes.control_named`; below that, nothing branches on a name.
 """
 
 from __future__ import annotations
@@ -21,15 +21,7 @@ from .base import NoControl
 from .closed_loop import ClosedLoop
 from .lqg import LQG
 
-__all__ = [
-    "AbstractControl",
-    "Active",
-    "CONTROL_NAMES",
-    "Passive",
-    "Uncontrolled",
-    "closed_loop",
-    "control_named",
-]
+__all__ = ["AbstractControl", "Active", "Passive", "Uncontrolled", "closed_loop"]
 
 
 class AbstractControl(eqx.Module):
@@ -39,6 +31,9 @@ class AbstractControl(eqx.Module):
     """The interface's name of the scheme."""
     acts_on_hinge: ClassVar[bool]
     """Whether it needs an aileron and at least one damper station."""
+    linear: ClassVar[bool] = True
+    """Whether its closed loop has a state matrix (flutter from eigenvalues); a nonlinear
+    scheme's flutter speed comes from the growth rate of time-domain runs (SPEC 8)."""
 
     def check(self, parameters: Parameters) -> None:
         """ValueError naming the key when the scheme cannot act on ``parameters``."""
@@ -105,40 +100,6 @@ class Active(AbstractControl):
 
     def build(self, parameters, plant):
         return ClosedLoop(plant=plant, device=IdealActuator(), controller=LQG(parameters.control))
-
-
-_AVAILABLE: dict[str, type[AbstractControl]] = {
-    "none": Uncontrolled,
-    "passive": Passive,
-    "active": Active,
-}
-_PLANNED = ("clipped", "mr-off", "mr-on")
-"""The nonlinear MR schemes (harwing_jax.control.semi_active): judged in the time domain."""
-_INTERFACE_ORDER = ("none", "passive", "clipped", "active", "mr-off", "mr-on")
-CONTROL_NAMES = tuple(
-    sorted(
-        (*_AVAILABLE, *_PLANNED),
-        key=lambda n: (
-            _INTERFACE_ORDER.index(n) if n in _INTERFACE_ORDER else len(_INTERFACE_ORDER)
-        ),
-    )
-)
-"""Every name of SPEC 10, in the order the interface lists them."""
-
-
-def control_named(name: str | AbstractControl) -> AbstractControl:
-    """The scheme a name stands for (a scheme passes through); ValueError otherwise."""
-    if isinstance(name, AbstractControl):
-        return name
-    if name in _AVAILABLE:
-        return _AVAILABLE[name]()
-    if name in _PLANNED:
-        # The MR schemes build on the schemes here (and on the LQG), so they live in a
-        # module that imports this one; looked up here, when a name is first resolved.
-        from .semi_active import Clipped, MROff, MROn
-
-        return {"clipped": Clipped, "mr-off": MROff, "mr-on": MROn}[name]()
-    raise ValueError(f"control: unknown scheme {name!r}; allowed: {', '.join(CONTROL_NAMES)}")
 
 
 def closed_loop(

@@ -238,7 +238,7 @@ def _checked_speed(plant: Plant, speed) -> Array:
     if not is_tracer(speed):
         try:
             value = float(np.asarray(speed, dtype=float))
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError(f"speed = {speed!r} is invalid: must be one number (m/s)") from None
         if not (math.isfinite(value) and value > 0):
             # At U = 0 the lag poles sit at the origin, unweighted: no stabilising solution.

@@ -35,6 +35,7 @@ class Clipped(AbstractControl):
 
     name: ClassVar[str] = "clipped"
     acts_on_hinge: ClassVar[bool] = True
+    linear: ClassVar[bool] = False
 
     def extra_states(self, parameters, lag="strips"):
         return plant_states(parameters.model, lag)  # the LQG estimate copies the plant
@@ -53,6 +54,7 @@ class MROff(AbstractControl):
 
     name: ClassVar[str] = "mr-off"
     acts_on_hinge: ClassVar[bool] = True
+    linear: ClassVar[bool] = False
 
     def build(self, parameters, plant):
         return ClosedLoop(
@@ -65,6 +67,7 @@ class MROn(AbstractControl):
 
     name: ClassVar[str] = "mr-on"
     acts_on_hinge: ClassVar[bool] = True
+    linear: ClassVar[bool] = False
 
     def build(self, parameters, plant):
         v = jnp.asarray(parameters.mr.v_max, dtype=float)

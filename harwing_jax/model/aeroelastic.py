@@ -41,6 +41,7 @@ __all__ = [
     "assemble",
     "compact_lag",
     "generalized_aero",
+    "plant_states",
     "strip_stations",
 ]
 
@@ -144,10 +145,6 @@ class Plant(eqx.Module):
     @property
     def n_states(self) -> int:
         return self.polynomial.shape[-1]
-
-    @property
-    def n_lag(self) -> int:
-        return self.n_states - 2 * self.n_dof
 
     @property
     def n_dampers(self) -> int:

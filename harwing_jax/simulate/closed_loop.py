@@ -29,7 +29,14 @@ from jaxtyping import Array, Float, Int
 
 from ..control.closed_loop import ClosedLoop
 
-__all__ = ["DIVERGED_ENERGY_RATIO", "History", "growth_rate", "run"]
+__all__ = [
+    "DIVERGED_ENERGY_RATIO",
+    "History",
+    "energy_growth_rate",
+    "growth_rate",
+    "replace_controller",
+    "run",
+]
 
 DIVERGED_ENERGY_RATIO = 1e2
 """Energy growth (over the initial energy) at which a run is called diverged and stopped."""
