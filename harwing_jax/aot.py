@@ -53,6 +53,7 @@ def _key(name: str, static: tuple, treedef, flat: list) -> str:
         _source_digest(),
         jax.__version__,
         _version("jaxlib"),
+        jax.default_backend(),  # an export for one platform refuses to run on another
         repr(static),
         str(treedef),
         repr([(np.shape(x), np.asarray(x).dtype.str) for x in flat]),

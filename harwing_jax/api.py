@@ -32,7 +32,7 @@ from .model import compact_lag, plant_states
 from .model.aerodynamics import JONES_POLES
 from .params import Config, Parameters, scale_stiffness
 from .resources import check_memory, grid_size, sweep_chunk
-from .rules import Real, float_vector
+from .rules import Real, float_vector, is_tracer
 
 __all__ = [
     "Calibration",
@@ -167,7 +167,7 @@ def _run(cfg, control, speed_min, speed_max, gradient):
     check_memory(_states(cfg, control, lag), probes=1, what="the flutter search")
     parameters = _arrays(cfg.parameters)
     lo, hi = np.float64(s.speed_min), np.float64(s.speed_max)
-    if any(isinstance(x, jax.core.Tracer) for x in jtu.tree_leaves(parameters)):
+    if any(is_tracer(x) for x in jtu.tree_leaves(parameters)):
         # Under a user's transformation: the jitted core, differentiable as it stands.
         cp, grad = _analyse(parameters, control, lo, hi, s.n_speeds, gradient)
     else:

@@ -24,8 +24,8 @@ import numpy as np
 
 from .analysis import FlutterStatus
 from .api import _analyse_impl, _prepare, _states, search
-from .config import key_named, validate
-from .config.schema import flat_float_keys, get_value
+from .config import parse_name, validate
+from .config.schema import flat_float_keys
 from .model import compact_lag
 from .params import Config
 from .resources import check_memory
@@ -140,10 +140,10 @@ def flutter_batch(
 def _member_values(stacked, name: str) -> np.ndarray:
     """The values of ``name`` (``section.key`` or ``section.key[i]``) of each member of a
     stacked pytree: an index counts within a member, after the leading batch axis."""
-    base, _, index = name.partition("[")
-    values = np.asarray(get_value(stacked, base))
-    if index:
-        values = values[:, int(index[:-1])]
+    key, index = parse_name(name)
+    values = np.asarray(key.get(stacked))
+    if index is not None:
+        values = values[:, index]
     return values.reshape(-1)
 
 
@@ -151,22 +151,22 @@ def with_value(cfg: Config, name: str, value: float) -> Config:
     """``cfg`` with the float key ``name`` (``section.key`` or ``section.key[i]``) set."""
     if not isinstance(name, str):
         raise ValueError(f"name: expected a 'section.key' string, got {name!r}")
-    base, _, index = name.partition("[")
-    key = key_named(base)
+    key, i = parse_name(name)
     if key.static or not isinstance(key.rule, Real | Reals):
         raise ValueError(f"{name}: not a float parameter; a study varies a float key")
     section = getattr(cfg, key.section)
     if isinstance(key.rule, Reals):
-        if not index.endswith("]") or not index[:-1].isdigit():
-            raise ValueError(f"{name}: {base} is a list; name one element, {base}[i]")
-        i = int(index[:-1])
+        if i is None:
+            raise ValueError(f"{name}: {key.name} is a list; name one element, {key.name}[i]")
         vector = np.array(getattr(section, key.field), dtype=float)
         if i >= vector.shape[0]:
-            raise ValueError(f"{name}: index out of range; {base} has {vector.shape[0]} values")
+            raise ValueError(
+                f"{name}: index out of range; {key.name} has {vector.shape[0]} values"
+            )
         vector[i] = value
         value = vector
-    elif index:
-        raise ValueError(f"{name}: {base} is a single number, not a list")
+    elif i is not None:
+        raise ValueError(f"{name}: {key.name} is a single number, not a list")
     return dataclasses.replace(
         cfg, **{key.section: dataclasses.replace(section, **{key.field: value})}
     )

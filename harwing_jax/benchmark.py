@@ -1,11 +1,16 @@
 """`harwing benchmark`: this code against the NumPy/SciPy baseline, in one process.
 
-The baseline is what a careful SciPy user would write on the same matrices: the state
-matrix exported once as A0 + U A1 + U^2 A2 (the paper's 2 (n_dof + n_strips) states),
+The baseline (:mod:`harwing_jax.baseline_numpy`) is what a careful SciPy user would write on
+the same matrices this code solves: the state matrix of the modal lag realization (4 n_dof
+states, the same crossing eigenvalues as the paper's 2 (n_dof + n_strips); see
+:mod:`harwing_jax.model.aeroelastic`) exported once as A0 + U A1 + U^2 A2,
 ``numpy.linalg.eigvals`` of the whole 0.5 m/s grid as one stacked call, the first sign change
-of the largest oscillatory real part, then ``scipy.optimize.brentq`` to 1e-12. Every pair is
-checked to agree before its ratio (baseline time / this code's time, medians after warm-up)
-is reported. Matrix export is never charged to the baseline.
+of the largest oscillatory real part, then ``scipy.optimize.brentq`` to 1e-12. Rows ending in
+``_strip_form`` run the same baseline on the paper's strip-lag matrices instead, so that the
+gain of the realization shows apart from the rest. Every pair is checked to agree before its
+ratio (baseline time / this code's time, medians) is reported; a baseline's checked run is
+one of its timed runs, and this code's checked call is its warm-up. Matrix export is never
+charged to the baseline.
 """
 
 from __future__ import annotations
@@ -14,60 +19,50 @@ import dataclasses
 import json
 import os
 import pathlib
+import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 
 import numpy as np
 
-from . import api, presets
+from . import api, baseline_numpy, presets
 from .batch import vary, with_value
-from .config import flat_float_keys, get_value
+from .benchmark_time import _median, _timed, batched_time, closed_loop_run
+from .config import flat_float_keys, get_value, validate
+from .control import control_named
+from .model import compact_lag
 
-__all__ = ["baseline_flutter", "run"]
+__all__ = ["run"]
 
 OLD_EIGEN_SOLVES = 261
 """Eigen-solves per flutter speed before the search of issue 6: a 200-point grid, 60
 bisections, one solve at the end."""
 
-
-def baseline_flutter(polynomial: np.ndarray, lo: float, hi: float) -> float:
-    """Flutter speed (m/s) from exported A0, A1, A2 the way a NumPy user would."""
-    import scipy.optimize
-
-    A0, A1, A2 = polynomial
-
-    def margins(U):
-        U = np.atleast_1d(U)
-        e = np.linalg.eigvals(A0 + U[:, None, None] * A1 + (U * U)[:, None, None] * A2)
-        osc = np.abs(e.imag) > 1e-9 * np.abs(e)
-        return np.max(np.where(osc, e.real, -np.inf), axis=1)
-
-    grid = np.arange(lo, hi + 1e-12, 0.5)
-    g = margins(grid)
-    k = np.flatnonzero((g[:-1] < 0) & (g[1:] >= 0))
-    if not k.size:
-        return float("nan")
-    return scipy.optimize.brentq(
-        lambda U: margins(U)[0], grid[k[0]], grid[k[0] + 1], xtol=1e-12, rtol=1e-14
-    )
+BASELINES = {
+    "flutter_speed": "grid + brentq on the 4 n_dof-state modal matrices this code solves",
+    "flutter_speed_strip_form": "grid + brentq on the paper's 2 (n_dof + n_strips)-state matrices",
+    "gradient": "central differences: the base grid once, then per step only brentq on the "
+    "base bracket widened 5 % each side (modal matrices)",
+    "eigen_sweep": "one stacked numpy.linalg.eigvals of 300 modal matrices (no mode tracking)",
+    "eigen_sweep_strip_form": "one stacked numpy.linalg.eigvals of 300 strip-form matrices",
+    "batched": "a loop of grid + brentq, one per configuration (modal matrices)",
+    "large_model": "grid + brentq on the modal matrices of the large model",
+    "large_model_strip_form": "grid + brentq on the large model's strip-form matrices",
+    "closed_loop": "solve_ivp RK45 per sample period, NumPy right-hand side, LQG fixed beforehand",
+    "batched_time": "this code's own single-speed program called once per speed",
+}
 
 
-def _matrices(cfg) -> np.ndarray:
-    return np.asarray(api.system(cfg).plant.polynomial)
-
-
-def _median(fn, repeats: int) -> float:
-    fn()  # warm-up (compilation, caches)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+def _matrices(cfg, lag: str | None = None) -> np.ndarray:
+    """A0, A1, A2 of ``cfg`` (uncontrolled): of the realization this code's analyses solve
+    unless ``lag`` names one. ValueError where ``cfg`` is invalid."""
+    validate(cfg)
+    lag = compact_lag(cfg.model) if lag is None else lag
+    loop = api._closed_loop(api._arrays(cfg.parameters), control_named("none"), lag)
+    return np.asarray(loop.plant.polynomial)
 
 
 def _agree(what: str, a: float, b: float, rtol: float) -> None:
@@ -75,14 +70,14 @@ def _agree(what: str, a: float, b: float, rtol: float) -> None:
         raise FloatingPointError(f"benchmark: {what} disagree: {a!r} against {b!r}")
 
 
-def _flutter_speed(cfg, repeats):
-    P = _matrices(cfg)
+def _flutter_speed(cfg, repeats, lag=None):
+    P = _matrices(cfg, lag)
     lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
     ours = api.flutter(cfg).flutter_speed_m_s
-    _agree("flutter speeds", ours, baseline_flutter(P, lo, hi), 1e-9)
-    t_base = _median(lambda: baseline_flutter(P, lo, hi), repeats)
-    t_ours = _median(lambda: api.flutter(cfg), repeats)
-    return t_base, t_ours
+    theirs, t_base = _timed(lambda: baseline_numpy.flutter_speed(P, lo, hi), repeats)
+    _agree("flutter speeds", ours, theirs, 1e-9)
+    t_ours = _median(lambda: api.flutter(cfg), repeats, warm_up=False)
+    return (t_base, t_ours), P.shape[-1]
 
 
 def _gradient(cfg, repeats):
@@ -92,6 +87,7 @@ def _gradient(cfg, repeats):
     cfg = with_value(with_value(cfg, "wing.hinge_stiffness", 50.0), "dampers.positions[1]", 3.6)
     keys = flat_float_keys(cfg)
     lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
+    base = _matrices(cfg)
     shifted = {}
     for key in keys:
         x = float(np.asarray(get_value(cfg, key)))
@@ -101,44 +97,46 @@ def _gradient(cfg, repeats):
             try:
                 sides.append((step, _matrices(with_value(cfg, key, x + step))))
             except ValueError:
-                sides.append((0.0, _matrices(cfg)))
+                sides.append((0.0, base))
         shifted[key] = sides
 
     def central():
+        bracket = baseline_numpy.flutter_bracket(base, lo, hi)
+        near = baseline_numpy.flutter_speed_near
         return {
-            k: (baseline_flutter(p, lo, hi) - baseline_flutter(m, lo, hi)) / (sp - sm)
+            k: (near(p, bracket, lo, hi) - near(m, bracket, lo, hi)) / (sp - sm)
             for k, ((sp, p), (sm, m)) in shifted.items()
         }
 
+    fd, t_base = _timed(central, repeats)
     _, grad = api.flutter_speed_gradient(cfg)
-    fd = central()
     scale = max(abs(v) for v in fd.values())
     for k in keys:
         ours = float(np.asarray(get_value(grad, k)))
         if not abs(ours - fd[k]) <= 1e-4 * abs(fd[k]) + 1e-6 * scale:
             raise FloatingPointError(f"benchmark: gradient {k} disagrees: {ours} vs {fd[k]}")
-    t_base = _median(central, max(1, repeats // 5))
     t_ours = _median(
-        lambda: api.flutter_speed_gradient(cfg)[1].wing.mass.block_until_ready(), repeats
+        lambda: api.flutter_speed_gradient(cfg)[1].wing.mass.block_until_ready(),
+        repeats,
+        warm_up=False,
     )
-    return t_base, t_ours
+    return (t_base, t_ours), base.shape[-1]
 
 
-def _eigen_sweep(cfg, repeats):
+def _eigen_sweep(cfg, repeats, lag=None):
     speeds = np.linspace(cfg.flutter.speed_min, 2.4 * 12.5, 300)
-    A0, A1, A2 = _matrices(cfg)
-    mats = [A0 + U * A1 + U * U * A2 for U in speeds]
-
-    def loop():
-        return [np.linalg.eigvals(a) for a in mats]
-
-    ref = np.sort(np.array(loop()), axis=1)
-    got = np.sort(np.asarray(api.sweep(cfg, speeds).eigenvalues), axis=1)
-    if not np.allclose(got, ref, rtol=1e-7, atol=1e-9):
+    A0, A1, A2 = _matrices(cfg, lag)
+    n = A0.shape[0]
+    stack = np.stack([A0 + U * A1 + U * U * A2 for U in speeds])
+    ref, t_base = _timed(lambda: np.linalg.eigvals(stack), repeats)
+    # This code's sweep: the tracked eigenvalues of the modal matrices, then the lag poles
+    # that realization leaves out (exact, -U p_k / b), which the strip form solves for.
+    got = np.asarray(api.sweep(cfg, speeds).eigenvalues)
+    got = got if got.shape[1] == n else got[:, :n]
+    if not np.allclose(np.sort(got, axis=1), np.sort(ref, axis=1), rtol=1e-7, atol=1e-9):
         raise FloatingPointError("benchmark: sweep eigenvalues disagree with NumPy's")
-    t_base = _median(loop, repeats)
-    t_ours = _median(lambda: api.sweep(cfg, speeds), repeats)
-    return t_base, t_ours
+    t_ours = _median(lambda: api.sweep(cfg, speeds), repeats, warm_up=False)
+    return (t_base, t_ours), n
 
 
 def _batched(cfg, n_values, repeats):
@@ -147,39 +145,19 @@ def _batched(cfg, n_values, repeats):
     mats = [_matrices(with_value(cfg, "air.density", v)) for v in values]
 
     def loop():
-        return [baseline_flutter(P, lo, hi) for P in mats]
+        return [baseline_numpy.flutter_speed(P, lo, hi) for P in mats]
 
-    ref = loop()
+    ref, t_base = _timed(loop)
     got = vary(cfg, "air.density", values).flutter_speed_m_s
     for a, b in zip(got, ref, strict=True):
         _agree("batched flutter speeds", a, b, 1e-9)
-    t_base = _median(loop, 1)
-    t_ours = _median(lambda: vary(cfg, "air.density", values), max(1, repeats // 5))
-    return t_base, t_ours
+    t_ours = _median(lambda: vary(cfg, "air.density", values), max(1, repeats // 5), warm_up=False)
+    return (t_base, t_ours), mats[0].shape[-1]
 
 
-def _large(cfg, n_strips, repeats):
+def _large(cfg, n_strips, repeats, lag=None):
     big = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, n_strips=n_strips))
-    return _flutter_speed(big, max(1, repeats // 5)), 2 * (big.model.n_dof + n_strips)
-
-
-_NUMPY_SCRIPT = textwrap.dedent(
-    """
-    import sys, numpy as np, scipy.optimize
-    P = np.load(sys.argv[1])
-    A0, A1, A2 = P["A0"], P["A1"], P["A2"]
-    def margins(U):
-        U = np.atleast_1d(U)
-        e = np.linalg.eigvals(A0 + U[:, None, None] * A1 + (U * U)[:, None, None] * A2)
-        osc = np.abs(e.imag) > 1e-9 * np.abs(e)
-        return np.max(np.where(osc, e.real, -np.inf), axis=1)
-    grid = np.arange(0.5, 40.0 + 1e-12, 0.5)
-    g = margins(grid)
-    k = np.flatnonzero((g[:-1] < 0) & (g[1:] >= 0))[0]
-    U = scipy.optimize.brentq(lambda U: margins(U)[0], grid[k], grid[k + 1], xtol=1e-12)
-    print('{"flutter_speed_m_s": %r}' % U)
-    """
-)
+    return _flutter_speed(big, repeats, lag)
 
 
 def _wall(cmd, env) -> tuple[float, str]:
@@ -190,22 +168,38 @@ def _wall(cmd, env) -> tuple[float, str]:
 
 def _cold_start(repeats):
     """Whole-process wall times: ``harwing flutter --json`` with an empty cache, then with
-    the cache it left, against a NumPy script on the exported matrices."""
+    the cache it left, against :mod:`harwing_jax.baseline_numpy` run as a script on the
+    exported matrices (the same modal ones). Each run's printed flutter speed is checked
+    against the baseline's first before its time counts; no extra launches."""
+    cfg = presets.hu_zhou_2007()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
-        P = _matrices(presets.hu_zhou_2007())
-        np.savez(tmp / "m.npz", A0=P[0], A1=P[1], A2=P[2])
-        (tmp / "baseline.py").write_text(_NUMPY_SCRIPT)
+        A0, A1, A2 = _matrices(cfg)
+        lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
+        np.savez(tmp / "m.npz", A0=A0, A1=A1, A2=A2, lo=lo, hi=hi)
+        # A copy beside the matrices: run from the package folder, its modules (io.py)
+        # would come first on the script's sys.path.
+        script = shutil.copy(baseline_numpy.__file__, tmp / "baseline_numpy.py")
         env = dict(os.environ, HARWING_CACHE_DIR=str(tmp / "cache"))
         env.pop("HARWING_NO_CACHE", None)
+        base_cmd = [sys.executable, str(script), str(tmp / "m.npz")]
         cmd = [sys.executable, "-m", "harwing_jax.cli", "flutter", "--json"]
-        cold, _ = _wall(cmd, env)
-        cached = statistics.median(_wall(cmd, env)[0] for _ in range(repeats))
-        ours = json.loads(_wall(cmd, env)[1])["flutter_speed_m_s"]
-        base_cmd = [sys.executable, str(tmp / "baseline.py"), str(tmp / "m.npz")]
-        numpy_s = statistics.median(_wall(base_cmd, env)[0] for _ in range(repeats))
-        theirs = json.loads(_wall(base_cmd, env)[1])["flutter_speed_m_s"]
-        _agree("cold-start flutter speeds", ours, theirs, 1e-9)
+
+        def launch(command, check):
+            t, out = _wall(command, env)
+            result = json.loads(out)
+            if result.get("imported_jax"):
+                raise RuntimeError("benchmark: the NumPy baseline script imported JAX")
+            if check is not None:
+                _agree("cold-start flutter speeds", result["flutter_speed_m_s"], check, 1e-9)
+            return t, result["flutter_speed_m_s"]
+
+        numpy_first, theirs = launch(base_cmd, None)
+        cold, _ = launch(cmd, theirs)
+        cached = statistics.median(launch(cmd, theirs)[0] for _ in range(repeats))
+        numpy_s = statistics.median(
+            [numpy_first] + [launch(base_cmd, theirs)[0] for _ in range(repeats - 1)]
+        )
     return cold, cached, numpy_s
 
 
@@ -235,34 +229,42 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     repeats = 5 if quick else 15
     cfg = presets.hu_zhou_2007()
     times: dict[str, dict[str, float]] = {}
-    progress("flutter speed")
-    times["flutter_speed"] = dict(zip(("baseline", "harwing"), _flutter_speed(cfg, repeats)))
-    progress("gradient against central differences")
-    times["gradient"] = dict(zip(("baseline", "harwing"), _gradient(cfg, repeats)))
+    states: dict[str, int] = {}
+
+    def row(name, result):
+        (base, ours), n = result
+        times[name] = {"baseline": base, "harwing": ours}
+        states[name] = n
+
+    progress("flutter speed (modal matrices, then the paper's strip form)")
+    row("flutter_speed", _flutter_speed(cfg, repeats))
+    row("flutter_speed_strip_form", _flutter_speed(cfg, repeats, "strips"))
+    progress("gradient against central differences on the base bracket")
+    row("gradient", _gradient(cfg, repeats))
     progress("tracked eigen sweep of 300 speeds")
-    times["eigen_sweep"] = dict(zip(("baseline", "harwing"), _eigen_sweep(cfg, repeats)))
+    row("eigen_sweep", _eigen_sweep(cfg, repeats))
+    row("eigen_sweep_strip_form", _eigen_sweep(cfg, repeats, "strips"))
     n_values = 100 if quick else 1000
     progress(f"{n_values} configurations")
-    times["batched"] = dict(zip(("baseline", "harwing"), _batched(cfg, n_values, repeats)))
+    row("batched", _batched(cfg, n_values, repeats))
     n_strips = 160 if quick else 320
     progress(f"large model ({n_strips} strips)")
-    (large, n_states) = _large(cfg, n_strips, repeats)
-    times["large_model"] = dict(zip(("baseline", "harwing"), large))
+    row("large_model", _large(cfg, n_strips, max(1, repeats // 5)))
+    row("large_model_strip_form", _large(cfg, n_strips, 1, "strips"))
     progress(f"memory of --vary over {n_values} values")
     vary_gib = _vary_memory(n_values)
-    from .benchmark_time import batched_time, closed_loop_run
-
     progress("closed loop: an 8 s clipped-optimal run against solve_ivp")
     times["closed_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
-    progress("64 speeds: one vmapped call against 64 calls")
-    times["batched_time"] = dict(
-        zip(("baseline", "harwing"), batched_time(16 if quick else 64, 2.0))
-    )
+    n_time = 16 if quick else 64
+    progress(f"{n_time} speeds: one vmapped call against {n_time} calls")
+    times["batched_time"] = dict(zip(("baseline", "harwing"), batched_time(n_time, 2.0)))
     progress("cold start")
     cold, cached, numpy_s = _cold_start(3 if quick else 5)
     return {
         "ratios": {k: v["baseline"] / v["harwing"] for k, v in times.items()},
         "times_s": times,
+        "baselines": {k: BASELINES[k] for k in times},
+        "baseline_states": states,
         "cold_start_s": cold,
         "cold_start_cached_s": cached,
         "numpy_script_s": numpy_s,
@@ -272,8 +274,9 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
             "after": api.flutter(cfg).eigen_solves,
         },
         "batched_values": n_values,
+        "batched_time_speeds": n_time,
         "vary_peak_memory_gib": vary_gib,
-        "large_model_states": n_states,
+        "large_model_strips": n_strips,
         "machine": _machine(),
         "quick": quick,
     }

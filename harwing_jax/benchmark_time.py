@@ -1,9 +1,13 @@
 """Time-domain benchmarks (issue 7): an 8 s clipped-optimal run against SciPy's solve_ivp on
-the same right-hand side written in NumPy, and 64 speeds in one vmapped call against 64
-sequential calls. Each pair is checked to agree before it is timed."""
+the same right-hand side written in NumPy (:func:`harwing_jax.baseline_numpy.clipped_optimal_run`,
+the matrices and the LQG design formed once, before timing), and 64 speeds in one vmapped
+call against 64 sequential calls. Each pair is checked to agree before it is timed. This
+code's side is the time domain's own programs (:mod:`harwing_jax.timedomain`), which fix the
+controller's design at the speed inside the timed call."""
 
 from __future__ import annotations
 
+import statistics
 import time
 
 import equinox as eqx
@@ -11,12 +15,37 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import presets
+from . import baseline_numpy, presets
 from .control import closed_loop, control_named
-from .simulate import replace_controller, run
-from .timedomain import initial_state
+from .simulate import replace_controller
+from .timedomain import _rates, _simulate, initial_state
 
 __all__ = ["batched_time", "closed_loop_run"]
+
+
+def _median(fn, repeats: int, warm_up: bool = True) -> float:
+    """Median seconds of ``repeats`` calls of ``fn``, after one untimed call unless the
+    caller has just made one (the agreement check, which compiled it)."""
+    if warm_up:
+        fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def _timed(fn, repeats: int = 1):
+    """(first result, median seconds over ``repeats`` calls, the first included): for the
+    baselines, which compile nothing, so that the run that is checked is a timed run."""
+    times, first = [], None
+    for i in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+        first = out if i == 0 else first
+    return first, statistics.median(times)
 
 
 def _setup():
@@ -26,122 +55,68 @@ def _setup():
     return cfg, loop, x0
 
 
-def _numpy_clipped(loop, speed, x0, duration, fs, rtol, atol):
-    """The clipped-optimal loop as a SciPy user writes it: matrices formed once, RK45 of
-    solve_ivp over each sample period with the voltages held."""
-    import scipy.integrate
-
-    fixed = replace_controller(loop, jnp.asarray(speed))
-    lqg = fixed.controller.lqg
-    mr = loop.device.mr
-    r = float(loop.device.lever_arm)
-    A = np.asarray(loop.plant.state_matrix(speed))
-    B = np.asarray(loop.plant.inputs)
-    S = np.asarray(loop.plant.damper_shapes)
-    C = np.asarray(loop.plant.measurement())
-    K, L = np.asarray(lqg.gain), np.asarray(lqg.estimator_gain)
-    Am, Bm, Cm = (
-        np.asarray(lqg.model_state),
-        np.asarray(lqg.model_input),
-        np.asarray(lqg.model_output),
-    )
-    n, nd = A.shape[0], S.shape[0]
-    nq = S.shape[1]
-    c0a, c0b, aa, ab = (float(mr.c0a), float(mr.c0b), float(mr.alpha_a), float(mr.alpha_b))
-    g, b, Ab, eta, vmax = (
-        float(mr.gamma),
-        float(mr.beta),
-        float(mr.A),
-        float(mr.eta),
-        float(mr.v_max),
-    )
-    m = int(mr.n)
-
-    def moment(y):
-        x, z, u = y[:n], y[n : n + nd], y[n + nd : n + 2 * nd]
-        xdot = r * (S @ x[nq : 2 * nq])
-        return -r * ((c0a + c0b * u) * xdot + (aa + ab * u) * z)
-
-    def rhs(t, y, v):
-        x, z, u, xh = y[:n], y[n : n + nd], y[n + nd : n + 2 * nd], y[n + 2 * nd :]
-        xdot = r * (S @ x[nq : 2 * nq])
-        M = moment(y)
-        dz = -g * np.abs(xdot) * z * np.abs(z) ** (m - 1) - b * xdot * np.abs(z) ** m + Ab * xdot
-        du = -eta * (u - v)
-        dxh = Am @ xh + Bm @ M + L @ (C @ x - Cm @ xh)
-        return np.concatenate([A @ x + B @ M, dz, du, dxh])
-
-    y = np.concatenate([x0, np.zeros(2 * nd), np.zeros(n)])
-    n_seg = int(round(duration * fs))
-    dt = duration / n_seg
-    for k in range(n_seg):
-        f = moment(y)
-        fc = -K @ y[n + 2 * nd :]
-        v = np.where((fc - f) * f > 0, vmax, 0.0)
-        sol = scipy.integrate.solve_ivp(
-            rhs, (k * dt, (k + 1) * dt), y, args=(v,), rtol=rtol, atol=atol
-        )
-        y = sol.y[:, -1]
-    return y[:n]
-
-
-@eqx.filter_jit
-def _jax_run(loop, speed, x0, duration, fs, rtol, atol):
-    loop = replace_controller(loop, speed)
-    return run(loop, speed, x0, duration=duration, sample_rate=fs, rtol=rtol, atol=atol).x[-1]
-
-
-def _time(fn):
-    fn()
-    t = time.perf_counter()
-    fn()
-    return time.perf_counter() - t
+def _clipped_matrices(loop, speed: float) -> dict:
+    """What the SciPy user exports once: the plant at ``speed``, the LQG design fixed there
+    (one jitted call), the MR device's constants."""
+    fixed = eqx.filter_jit(replace_controller)(loop, jnp.asarray(speed))
+    lqg, mr = fixed.controller.lqg, loop.device.mr
+    p = loop.plant
+    m = {
+        "A": p.state_matrix(speed),
+        "B": p.inputs,
+        "S": p.damper_shapes,
+        "C": p.measurement(),
+        "K": lqg.gain,
+        "L": lqg.estimator_gain,
+        "Am": lqg.model_state,
+        "Bm": lqg.model_input,
+        "Cm": lqg.model_output,
+        "r": loop.device.lever_arm,
+        "A_bw": mr.A,
+    }
+    for k in ("c0a", "c0b", "alpha_a", "alpha_b", "gamma", "beta", "eta", "v_max", "n"):
+        m[k] = getattr(mr, k)
+    return {k: np.asarray(v) for k, v in m.items()}
 
 
 def closed_loop_run(duration: float = 8.0) -> tuple[float, float]:
     """(SciPy time, this code's time) of one clipped-optimal run at 15.5 m/s."""
     cfg, loop, x0 = _setup()
     sim = cfg.simulation
-    args = (15.5, x0, duration, sim.sample_rate, sim.rtol, sim.atol)
-    ref = _numpy_clipped(loop, *args)
-    ours = np.asarray(_jax_run(loop, jnp.asarray(15.5), jnp.asarray(x0), *args[2:]))
-    err = np.abs(ours - ref).max() / np.abs(ref).max()
+    speed = 15.5
+    rest = (duration, sim.sample_rate, sim.rtol, sim.atol)
+    m = _clipped_matrices(loop, speed)
+    ref, t_ref = _timed(lambda: baseline_numpy.clipped_optimal_run(m, x0, *rest))
+
+    def ours():
+        return jax.block_until_ready(_simulate(loop, jnp.asarray(speed), jnp.asarray(x0), *rest))
+
+    got = np.asarray(ours()[0].x[-1])
+    err = np.abs(got - ref).max() / np.abs(ref).max()
     if not err < 1e-4:
         raise RuntimeError(f"benchmark closed_loop: runs disagree ({err:.2e} relative)")
-    t_ref = time.perf_counter()
-    _numpy_clipped(loop, *args)
-    t_ref = time.perf_counter() - t_ref
-    t_ours = _time(
-        lambda: jax.block_until_ready(
-            _jax_run(loop, jnp.asarray(15.5), jnp.asarray(x0), *args[2:])
-        )
-    )
-    return t_ref, t_ours
-
-
-@eqx.filter_jit
-def _many(loop, speeds, x0, duration, fs, rtol, atol):
-    loops = jax.lax.map(lambda u: replace_controller(loop, u), speeds)
-    return jax.vmap(
-        lambda lp, u: run(lp, u, x0, duration=duration, sample_rate=fs, rtol=rtol, atol=atol).x[-1]
-    )(loops, speeds)
+    return t_ref, _median(ours, 3, warm_up=False)
 
 
 def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
-    """(64 sequential calls, one vmapped call) of clipped-optimal runs at ``n`` speeds."""
+    """(``n`` sequential calls, one vmapped call): growth rates of clipped-optimal runs at
+    ``n`` speeds."""
     cfg, loop, x0 = _setup()
     sim = cfg.simulation
     speeds = np.linspace(10.0, 16.0, n)
     rest = (jnp.asarray(x0), duration, sim.sample_rate, sim.rtol, sim.atol)
 
     def sequential():
-        return np.stack([np.asarray(_jax_run(loop, jnp.asarray(u), *rest)) for u in speeds])
+        return np.array([float(_simulate(loop, jnp.asarray(u), *rest)[1]) for u in speeds])
 
     def batched():
-        return np.asarray(_many(loop, jnp.asarray(speeds), *rest))
+        return np.asarray(_rates(loop, jnp.asarray(speeds), *rest)[0])
 
     a, b = sequential(), batched()
-    err = np.abs(a - b).max() / np.abs(a).max()
+    finite = np.isfinite(a)
+    err = np.abs(a - b)[finite].max() / np.abs(a[finite]).max()
+    if not (np.array_equal(finite, np.isfinite(b)) and np.array_equal(a[~finite], b[~finite])):
+        raise RuntimeError("benchmark batched_time: batched and sequential runs diverge apart")
     if not err < 1e-6:
         raise RuntimeError(f"benchmark batched_time: batched and sequential disagree ({err:.2e})")
-    return _time(sequential), _time(batched)
+    return _median(sequential, 1, warm_up=False), _median(batched, 3, warm_up=False)

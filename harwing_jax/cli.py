@@ -217,12 +217,11 @@ def cmd_vary(args, cfg) -> dict:
     _progress(f"{len(values)} values of {key}: {sum(rep.found)} with a flutter point")
     result = {"preset": cfg.name, "key": key, "values": values.tolist(), **rep.to_dict()}
     if args.out:
+        from .config import parse_name
         from .plots import save_vary_figure
 
         speeds = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
-        from .config.schema import key_named
-
-        unit = key_named(key).unit
+        unit = parse_name(key)[0].unit
         label = f"{key} ({unit})" if unit else key
         fig = save_vary_figure(args.out, label, values, speeds, title=cfg.name)
         result["figures"] = [fig.name]
@@ -239,7 +238,7 @@ def cmd_flutter(args) -> dict:
     if args.vary:
         return cmd_vary(args, cfg)
     if args.control in NONLINEAR_NAMES:
-        return cli_time.flutter_nonlinear(args, cfg, _design(cfg), _write)
+        return cli_time.flutter_nonlinear(args, cfg, _design(cfg), _write, _progress)
     if args.gradient:
         rep, grad = flutter_with_gradient(cfg, args.control)
     else:

@@ -36,7 +36,7 @@ def add_parsers(sub, common, control_names) -> None:
     p.add_argument("--cycles", type=int, default=4, help="cycles driven; the last is reported")
 
 
-def flutter_nonlinear(args, cfg, design: dict, write) -> dict:
+def flutter_nonlinear(args, cfg, design: dict, write, progress) -> dict:
     """``flutter --control clipped|mr-off|mr-on``: growth rates on a grid, then bisection."""
     from .timedomain import semi_active_flutter
 
@@ -46,7 +46,7 @@ def flutter_nonlinear(args, cfg, design: dict, write) -> dict:
             "criterion); available for none, passive and active"
         )
     rep = semi_active_flutter(
-        cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max
+        cfg, args.control, speed_min=args.speed_min, speed_max=args.speed_max, progress=progress
     )
     result = {
         "preset": cfg.name,

@@ -16,11 +16,19 @@ __all__ = [
     "check_out",
     "jsonable",
     "write_atomic",
+    "write_figure",
     "write_json",
     "write_npz",
     "write_run",
     "write_text",
 ]
+
+
+def write_figure(path, figure, dpi: int = 130) -> pathlib.Path:
+    """A matplotlib figure as PNG at ``path``, atomically (folders created)."""
+    return write_atomic(
+        path, lambda f: figure.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
+    )
 
 
 def write_atomic(path, write) -> pathlib.Path:
@@ -100,8 +108,9 @@ def check_out(out) -> pathlib.Path:
 
 
 class Staged:
-    """Write a command's outputs into a temporary sibling of ``out`` and move them into
-    ``out`` only when the command succeeds, so that a failure leaves ``out`` as it was.
+    """Write a command's outputs into a temporary folder (hidden inside ``out`` when it
+    exists, else beside it) and move them into ``out`` only when the command succeeds, so
+    that a failure leaves ``out`` as it was.
 
     ``with Staged(out) as tmp: ...`` writes under ``tmp``; on success every file is moved
     into ``out`` (atomically, file by file, subfolders kept); on any exception the
@@ -112,9 +121,12 @@ class Staged:
         self.tmp: pathlib.Path | None = None
 
     def __enter__(self) -> pathlib.Path:
-        self.out.parent.mkdir(parents=True, exist_ok=True)
+        # Stage where check_out found write access: inside an existing ``out`` (its parent
+        # may be read-only, e.g. --out /tmp), else beside it.
+        home = self.out if self.out.is_dir() else self.out.parent
+        home.mkdir(parents=True, exist_ok=True)
         self.tmp = pathlib.Path(
-            tempfile.mkdtemp(dir=self.out.parent, prefix=f".{self.out.name}.", suffix=".tmp")
+            tempfile.mkdtemp(dir=home, prefix=f".{self.out.name}.", suffix=".tmp")
         )
         return self.tmp
 

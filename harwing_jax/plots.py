@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
 from .analysis.criteria import is_oscillatory as _oscillatory
-from .io import write_atomic
+from .io import write_figure
 
 __all__ = [
     "real_part_figure",
@@ -37,6 +37,8 @@ __all__ = [
     "save_sweep_figures",
     "save_vary_figure",
     "vary_figure",
+    "damper_loop_figure",
+    "save_damper_loop_figure",
 ]
 
 _FIGSIZE = (6.4, 4.0)
@@ -277,7 +279,6 @@ def save_sweep_figures(
 ) -> list[pathlib.Path]:
     """Write the four sweep figures as ``{prefix}{real_part,root_locus,vg,vf}.png``."""
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     figures = {
         "real_part": real_part_figure(
             speeds,
@@ -290,14 +291,7 @@ def save_sweep_figures(
         "vg": vg_figure(speeds, eigenvalues, flutter_speed=flutter_speed, title=title),
         "vf": vf_figure(speeds, eigenvalues, flutter_speed=flutter_speed, title=title),
     }
-    paths = []
-    for name, fig in figures.items():
-        path = out / f"{prefix}{name}.png"
-        write_atomic(
-            path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
-        )
-        paths.append(path)
-    return paths
+    return [write_figure(out / f"{prefix}{name}.png", fig, dpi) for name, fig in figures.items()]
 
 
 def vary_figure(
@@ -334,15 +328,8 @@ def save_vary_figure(
     dpi: int = 130,
 ) -> pathlib.Path:
     """Write :func:`vary_figure` as ``vary.png``."""
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     fig = vary_figure(key, values, flutter_speed, title=title)
-    path = out / "vary.png"
-    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight"))
-    return path
-
-
-__all__ += ["damper_loop_figure", "save_damper_loop_figure"]
+    return write_figure(pathlib.Path(out_dir) / "vary.png", fig, dpi)
 
 
 def damper_loop_figure(results_by_voltage, *, title: str = "") -> Figure:
@@ -389,9 +376,5 @@ def save_damper_loop_figure(
     out_dir, results_by_voltage, *, title: str = "", dpi: int = 130
 ) -> pathlib.Path:
     """Write :func:`damper_loop_figure` as ``damper_loop.png``."""
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     fig = damper_loop_figure(results_by_voltage, title=title)
-    path = out / "damper_loop.png"
-    write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight"))
-    return path
+    return write_figure(pathlib.Path(out_dir) / "damper_loop.png", fig, dpi)

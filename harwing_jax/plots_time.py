@@ -9,7 +9,7 @@ import pathlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from .io import write_atomic
+from .io import write_figure
 
 __all__ = ["damper_figure", "save_time_figures", "tip_history_figure"]
 
@@ -87,18 +87,10 @@ def save_time_figures(
 ) -> list[pathlib.Path]:
     """``tip_histories.png`` and, with dampers, ``damper_forces.png`` under ``out_dir``."""
     out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     head = f"{title}: {control} at {speed:g} m/s" if title else f"{control} at {speed:g} m/s"
     figures = {
         "tip_histories.png": tip_history_figure(history, baseline, label=control, title=head)
     }
     if np.asarray(history.moment).shape[1] and control != "none":
         figures["damper_forces.png"] = damper_figure(history, lever_arm=lever_arm, title=head)
-    paths = []
-    for name, fig in figures.items():
-        path = out / name
-        write_atomic(
-            path, lambda f, fig=fig: fig.savefig(f, format="png", dpi=dpi, bbox_inches="tight")
-        )
-        paths.append(path)
-    return paths
+    return [write_figure(out / name, fig, dpi) for name, fig in figures.items()]

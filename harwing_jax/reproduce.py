@@ -165,15 +165,18 @@ def _stage_benchmarks() -> tuple[dict, list[Row]]:
     }, rows
 
 
-def _stage_control(cfg: Config, progress) -> tuple[dict, list[Row]]:
+def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, list[Row]]:
     """Flutter speeds with control (SPEC 8): linear schemes from closed-loop eigenvalues,
-    the MR schemes from the growth rate of runs."""
+    the MR schemes from the growth rate of runs; ``main`` is the uncontrolled report."""
     from .timedomain import semi_active_flutter
 
-    u0 = flutter(cfg).flutter_speed_m_s
+    u0 = main.flutter_speed_m_s
     passive = flutter(cfg, "passive")
-    fixed = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, design_speed=u0))
-    active_fixed, active = flutter(fixed, "active"), flutter(cfg, "active")
+    active = flutter(cfg, "active")
+    active_fixed = None  # without an uncontrolled flutter point there is no speed to fix
+    if u0 is not None:
+        design = dataclasses.replace(cfg.control, design_speed=u0)
+        active_fixed = flutter(dataclasses.replace(cfg, control=design), "active")
     semi = {}
     for name in NONLINEAR_NAMES:
         progress(f"{name}: growth rates of time-domain runs, then bisection")
@@ -181,14 +184,16 @@ def _stage_control(cfg: Config, progress) -> tuple[dict, list[Row]]:
     size = float(np.asarray(cfg.dampers.viscous_size)[0])
 
     def gain(v):
-        return "" if v is None else f" ({100 * (v / u0 - 1):+.1f} % over {u0:.4g} m/s)"
+        if v is None or u0 is None:
+            return ""
+        return f" ({100 * (v / u0 - 1):+.1f} % over {u0:.4g} m/s)"
 
     rows = [
         Row(
             "Passive viscous flutter speed, Eq. 26 size (m/s)",
             PAPER["passive_flutter_speed_m_s"],
             passive.flutter_speed_m_s,
-            f"C_D = {size:.4g} N m s/rad per damper from the LQR gain at {u0:.4g} m/s with "
+            f"C_D = {size:.4g} N m s/rad per damper from the LQR gain at {_fmt(u0)} m/s with "
             f"Bryson's-rule weights{gain(passive.flutter_speed_m_s)}; the paper's weights are "
             "not given and C_D (so this row) scales with them",
         ),
@@ -205,14 +210,14 @@ def _stage_control(cfg: Config, progress) -> tuple[dict, list[Row]]:
         Row(
             "Active LQG flutter speed, design fixed at the uncontrolled U_F (m/s)",
             PAPER["clipped_flutter_speed_m_s"],
-            active_fixed.flutter_speed_m_s,
+            None if active_fixed is None else active_fixed.flutter_speed_m_s,
             "ideal actuators, the upper bound (no paper value; compared with the clipped row); "
             f"scheduled on the airspeed: {active.reason}",
         ),
     ]
     results = {
         "passive": passive.to_dict(),
-        "active_fixed_design": active_fixed.to_dict(),
+        "active_fixed_design": None if active_fixed is None else active_fixed.to_dict(),
         "active_scheduled": active.to_dict(),
         **{k: dataclasses.asdict(v) for k, v in semi.items()},
     }
@@ -292,7 +297,7 @@ def reproduce(
     progress("Goland wing and Hodges & Pierce typical section")
     bench, bench_rows = _stage_benchmarks()
     results.update(bench)
-    control, control_rows = _stage_control(cfg, progress)
+    control, control_rows = _stage_control(cfg, reports[0], progress)
     results["control"] = control
     rows += bench_rows + control_rows
     progress("eigenvalue sweeps for Fig. 3")

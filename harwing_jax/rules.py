@@ -35,6 +35,7 @@ __all__ = [
     "describe",
     "float_vector",
     "is_tracer",
+    "require_x64",
 ]
 
 
@@ -42,6 +43,21 @@ def is_tracer(value: Any) -> bool:
     import jax
 
     return isinstance(value, jax.core.Tracer)
+
+
+def require_x64() -> None:
+    """Refuse to run in float32: flutter eigenvalues, Riccati solves and the MR damper's
+    tolerances need float64 (SPEC 1).
+
+    Entry points (CLI, tests, studies) switch x64 on; importing the library never does.
+    """
+    import jax
+
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(
+            "harwing_jax needs float64: call jax.config.update('jax_enable_x64', True) "
+            "before using it"
+        )
 
 
 def describe(value: Any) -> str:
@@ -243,11 +259,12 @@ def float_vector(name: str, values: Any, unit: str = "") -> np.ndarray:
     if isinstance(values, str | bytes):
         raise ValueError(f"{name}: expected numbers{_units(unit)}, got {describe(values)}")
     try:
-        return np.asarray(values, dtype=np.float64).reshape(-1)
+        array = np.asarray(values, dtype=np.float64)
     except (TypeError, ValueError, OverflowError, RecursionError):
-        raise ValueError(
-            f"{name}: expected numbers{_units(unit)}, got {describe(values)}"
-        ) from None
+        array = None
+    if array is None or array.ndim > 1:
+        raise ValueError(f"{name}: expected numbers{_units(unit)}, got {describe(values)}")
+    return np.atleast_1d(array)
 
 
 def _as_int(value: Any) -> Any:

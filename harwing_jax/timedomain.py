@@ -19,9 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .api import _arrays, _closed_loop, _prepare, flutter
+from .config import check_speed_range
 from .control.closed_loop import ClosedLoop
 from .params import Config
-from .rules import float_vector
+from .rules import Real, float_vector
 from .simulate import History, growth_rate, replace_controller, run
 
 __all__ = [
@@ -37,13 +38,7 @@ BISECTION_TOLERANCE = 0.05
 
 
 def _check_speed(speed, name: str = "speed") -> float:
-    if (
-        isinstance(speed, bool)
-        or not isinstance(speed, numbers.Real)
-        or not (math.isfinite(speed) and speed > 0)
-    ):
-        raise ValueError(f"{name} = {speed!r} is invalid: must be a finite airspeed > 0 (m/s)")
-    return float(speed)
+    return float(Real(gt=0).check(name, speed, "m/s"))
 
 
 def _check_duration(duration, sample_rate) -> tuple[float, float]:
@@ -70,7 +65,7 @@ def initial_state(cfg: Config, loop: ClosedLoop) -> np.ndarray:
     controller start at rest."""
     base = flutter(cfg)
     speed = base.flutter_speed_m_s if base.found else float(cfg.flutter.speed_max)
-    open_loop = _closed_loop(_arrays(cfg.parameters), _prepare(cfg, "none"), "modal").plant
+    open_loop = loop.plant  # the same plant whatever closes it
     A = np.asarray(open_loop.state_matrix(speed))
     lam, vectors = np.linalg.eig(A)
     oscillatory = np.abs(lam.imag) > 1e-9 * np.abs(lam)
@@ -118,7 +113,9 @@ class SimulationReport:
     history: History
 
     def to_dict(self) -> dict:
-        out = {k: v for k, v in dataclasses.asdict(self).items() if k != "history"}
+        # Not dataclasses.asdict: it would deep-copy the histories only to drop them.
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        del out["history"]
         if out["growth_rate_per_s"] is not None and math.isinf(out["growth_rate_per_s"]):
             out["growth_rate_per_s"] = None  # JSON has no infinity; `diverged` says it
         return out
@@ -231,9 +228,7 @@ def semi_active_flutter(
         ref = base.flutter_speed_m_s if base.found else float(cfg.flutter.speed_max) / 2.5
         speed_min = 0.8 * ref if speed_min is None else speed_min
         speed_max = 2.5 * ref if speed_max is None else speed_max
-    lo, hi = _check_speed(speed_min, "speed_min"), _check_speed(speed_max, "speed_max")
-    if not hi > lo:
-        raise ValueError(f"speed_max = {hi} is invalid: must exceed speed_min = {lo}")
+    lo, hi = check_speed_range(speed_min, speed_max)
     grid = np.linspace(lo, hi, n_grid)
     growth = _runner(cfg, control)
     rates = growth(grid)
@@ -263,6 +258,8 @@ def semi_active_flutter(
     k = int(np.argmax(grows))
     a, b = float(grid[k - 1]), float(grid[k])
     failed = [b] if np.isnan(rates[k]) else []
+    if progress:
+        progress(f"{control.name}: bisecting [{a:.4g}, {b:.4g}] m/s to {BISECTION_TOLERANCE} m/s")
     while b - a > BISECTION_TOLERANCE:
         mid = 0.5 * (a + b)
         r = growth(mid)[0]

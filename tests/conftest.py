@@ -2,6 +2,7 @@ import os
 import tempfile
 
 import jax
+import pytest
 
 # The suite keeps its compiled programs in a folder of its own, so that it neither reads
 # nor fills the user's cache, and still runs the cached paths the command line takes.
@@ -9,3 +10,18 @@ os.environ.setdefault("HARWING_CACHE_DIR", tempfile.mkdtemp(prefix="harwing-test
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+
+@pytest.fixture(scope="module")
+def one_blas_thread():
+    """One OpenBLAS thread while a module runs (``pytestmark = pytest.mark.usefixtures(...)``
+    there). JAX's CPU LAPACK kernels and SciPy share OpenBLAS, whose worker threads
+    spin-wait: on two cores shared with other processes an 88-state solve took 2.8 s instead
+    of 30 ms with its default two threads, and small solves ran up to 100x slower."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: only the speed depends on it
+        yield
+        return
+    with threadpool_limits(1, user_api="blas"):
+        yield

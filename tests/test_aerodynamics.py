@@ -16,7 +16,6 @@ axis, the third minus the trailing-edge-down hinge moment.
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -32,8 +31,6 @@ from harwing_jax.model.aerodynamics import (
     section_aero,
     t_functions,
 )
-
-jax.config.update("jax_enable_x64", True)
 
 RHO = 1.225
 PI = np.pi

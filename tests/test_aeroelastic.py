@@ -10,7 +10,6 @@ tested in tests/test_structure.py).
 import dataclasses
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -22,13 +21,10 @@ from harwing_jax.control import closed_loop, control_named
 from harwing_jax.model import aeroelastic
 from harwing_jax.model.structure import mode_shapes, structural_model
 
-from helpers import as_arrays, with_dampers, with_model, with_wing
-
-jax.config.update("jax_enable_x64", True)
+from helpers import as_arrays, assemble_jit, with_dampers, with_model, with_wing
 
 PI = np.pi
 
-_assemble = eqx.filter_jit(aeroelastic.assemble)
 _closed_loop = eqx.filter_jit(closed_loop)
 _parts = eqx.filter_jit(
     lambda p: (
@@ -40,7 +36,7 @@ _parts = eqx.filter_jit(
 
 def assemble(cfg):
     """aeroelastic.assemble, jitted once per discretisation (float leaves traced)."""
-    return _assemble(as_arrays(cfg.parameters))
+    return assemble_jit(as_arrays(cfg.parameters))
 
 
 def parts(cfg):

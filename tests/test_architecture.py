@@ -215,6 +215,7 @@ def test_each_entry_point_validates_once(monkeypatch):
         (lambda: api.flutter(presets.hu_zhou_2007(), control="clipped"), "control"),
         (lambda: api.sweep(presets.hu_zhou_2007(), [10**400, 1.0]), "speeds"),
         (lambda: api.sweep(presets.hu_zhou_2007(), [[1.0], [2.0, 3.0]]), "speeds"),
+        (lambda: api.sweep(presets.hu_zhou_2007(), [[1.0, 2.0], [3.0, 4.0]]), "speeds"),
         (lambda: batch.vary(presets.hu_zhou_2007(), 3, [1.0, 1.1]), "name"),
         (lambda: batch.vary(presets.hu_zhou_2007(), "air.density", "a"), "values"),
         (lambda: timedomain.growth_rates(presets.hu_zhou_2007(), "a"), "speeds"),

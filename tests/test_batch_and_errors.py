@@ -9,12 +9,13 @@ import math
 
 import numpy as np
 import pytest
-from test_cli import assert_invalid, assert_png, harwing, harwing_ok
 
 from harwing_jax import api, cli, presets
 from harwing_jax.batch import flutter_batch, vary, with_value
 from harwing_jax.io import Staged
 from harwing_jax.model import assemble
+
+from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
 # --------------------------------------------------------------------------- modal lag
 
@@ -140,6 +141,18 @@ def test_vary_cli_json_and_figure(tmp_path, mass_study):
     assert_png(out / "vary.png")
     saved = json.loads((out / "result.json").read_text())
     assert saved["values"] == result["values"]
+
+
+def test_vary_cli_of_one_element_of_a_list_key(tmp_path):
+    """``--vary section.key[i]`` labels its figure with the key's unit (the index is not
+    part of the key's name)."""
+    out = tmp_path / "positions"
+    result = harwing_ok(
+        "flutter", "--vary", "dampers.positions[1]", "2", "3", "3", "--json", "--out", str(out)
+    )
+    assert result["values"] == pytest.approx([2.0, 2.5, 3.0])
+    assert all(result["found"])
+    assert_png(out / "vary.png")
 
 
 def test_vary_cli_bad_inputs():

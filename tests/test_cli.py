@@ -8,8 +8,7 @@ nothing else, and an invalid input gives exit code 2 with one stderr line and no
 
 from __future__ import annotations
 
-import contextlib
-import io
+import dataclasses
 import json
 import math
 import subprocess
@@ -18,8 +17,10 @@ import sys
 import numpy as np
 import pytest
 
-from harwing_jax import cli, presets
+from harwing_jax import api, presets
 from harwing_jax.config import flat_float_keys, get_value, load_config, to_toml
+
+from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
 FLUTTER_KEYS = {
     "flutter_speed_m_s",
@@ -31,60 +32,7 @@ FLUTTER_KEYS = {
     "damper_positions_m",
     "viscous_size",
 }
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("real_part.png", "root_locus.png", "vg.png", "vf.png")
-
-
-class Run:
-    """Exit code and captured streams of one in-process ``harwing`` call."""
-
-    def __init__(self, code: int, out: str, err: str):
-        self.code, self.out, self.err = code, out, err
-
-    @property
-    def json(self) -> dict:
-        return json.loads(self.out)
-
-    @property
-    def err_lines(self) -> list[str]:
-        return self.err.strip().splitlines()
-
-    def __repr__(self) -> str:  # shown by pytest when an assertion fails
-        return f"Run(code={self.code!r}, out={self.out[-2000:]!r}, err={self.err[-2000:]!r})"
-
-
-def harwing(*argv: str) -> Run:
-    """``harwing ARGV`` in this process; argparse's SystemExit (--help, usage errors) included."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = cli.main(list(argv))
-        except SystemExit as e:
-            code = 0 if e.code is None else e.code
-    return Run(code, out.getvalue(), err.getvalue())
-
-
-def harwing_ok(*argv: str) -> dict:
-    run = harwing(*argv)
-    assert run.code == 0, run
-    return run.json
-
-
-def assert_invalid(run: Run, *needles: str) -> None:
-    """Exit code 2, nothing on stdout, one stderr line containing every needle."""
-    assert run.code == 2, run
-    assert run.out == "", run
-    assert len(run.err_lines) == 1, run
-    assert "Traceback" not in run.err, run
-    for needle in needles:
-        assert needle in run.err_lines[0], run
-
-
-def assert_png(path) -> None:
-    assert path.is_file(), path
-    data = path.read_bytes()
-    assert len(data) > 1000, (path, len(data))
-    assert data[:8] == PNG_SIGNATURE, path
 
 
 # --------------------------------------------------------------------------- shared runs
@@ -359,6 +307,52 @@ def test_reproduce_json(reproduce_run):
     refs = {row["reference"] for row in r["table"]}
     assert {12.5, 0.753} <= refs
     assert json.loads((out / "result.json").read_text()) == r
+
+
+def _same_report(row: dict, rep: api.FlutterReport) -> None:
+    assert row["control"] == rep.control and row["found"] is rep.found is True, (row, rep)
+    for key in ("flutter_speed_m_s", "flutter_frequency_hz"):
+        assert row[key] == pytest.approx(getattr(rep, key), rel=1e-12), (key, row, rep)
+
+
+def test_reproduce_linear_control_rows(reproduce_run):
+    """The passive and active rows are the API's flutter reports of the preset: Eq. 26
+    dampers, the LQG designed at the uncontrolled flutter speed, and the scheduled LQG,
+    which the separation principle keeps stable over the whole range."""
+    _, r = reproduce_run
+    control = r["control"]
+    cfg = presets.preset("hu-zhou-2007")
+    u0 = api.flutter(cfg).flutter_speed_m_s
+    assert u0 == pytest.approx(r["uncontrolled"]["flutter_speed_m_s"], rel=1e-12)
+    _same_report(control["passive"], api.flutter(cfg, "passive"))
+    fixed = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, design_speed=u0))
+    _same_report(control["active_fixed_design"], api.flutter(fixed, "active"))
+    scheduled = control["active_scheduled"]
+    assert scheduled["control"] == "active"
+    assert scheduled["found"] is False and scheduled["flutter_speed_m_s"] is None
+    assert scheduled["reason"] == api.flutter(cfg, "active").reason
+
+
+def test_reproduce_control_stage_without_an_uncontrolled_flutter_point(monkeypatch):
+    """A configuration that does not flutter in its range has no speed to fix the active
+    design at: that row is empty, the text says n/a, and nothing raises. The MR bisections
+    are stubbed (they are not what is checked here)."""
+    from harwing_jax import reproduce, timedomain
+
+    class NoPoint:
+        flutter_speed_m_s = None
+
+    monkeypatch.setattr(timedomain, "semi_active_flutter", lambda cfg, name: NoPoint())
+    monkeypatch.setattr(reproduce.dataclasses, "asdict", lambda v: {})
+    cfg = load_config(sets=["flutter.speed_max=8"])
+    main = api.flutter(cfg)
+    assert not main.found
+    results, rows = reproduce._stage_control(cfg, main, lambda msg: None)
+    assert results["active_fixed_design"] is None
+    fixed_row = [r for r in rows if "design fixed" in r.quantity][0]
+    assert fixed_row.value is None
+    assert "n/a m/s" in rows[0].reason
+    assert results["passive"] == api.flutter(cfg, "passive").to_dict()
 
 
 def test_reproduce_figures(reproduce_run):

@@ -13,14 +13,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_cli import assert_invalid, assert_png, harwing, harwing_ok
 
-from harwing_jax import api, presets
+from harwing_jax import presets, timedomain
 from harwing_jax.control import closed_loop, control_named
 from harwing_jax.control.lqg import fit_viscous, lqr_gain
 from harwing_jax.control.semi_active import Clipped
 from harwing_jax.model import assemble
 from harwing_jax.simulate import growth_rate, replace_controller, run
+
+from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
 CFG = presets.preset("hu-zhou-2007")
 
@@ -95,13 +96,17 @@ def test_viscous_damper_never_supplies_energy():
 
 
 def test_convergence_in_tolerance_and_sample_rate(clipped_run):
-    """Halving the tolerances and the sample period changes the clipped-optimal growth rate
-    by far less than it changes between schemes."""
-    loop, x0, (_, g_ref) = clipped_run
-    g_loose = _run(loop, jnp.asarray(15.5), x0, 3.0, 1000.0, 2e-8, 2e-10)[1]
+    """Tightening the tolerances a thousandfold and halving the sample period change the
+    clipped-optimal growth rate by far less than it changes between schemes (the README's
+    "less than 5 %"). At rtol 1e-8 the solver takes one step per 1 ms sample, so only a
+    tolerance that makes the error controller act (more accepted steps) tests convergence."""
+    loop, x0, (h_ref, g_ref) = clipped_run
+    h_tight, g_tight = _run(loop, jnp.asarray(15.5), x0, 3.0, 1000.0, 1e-11, 1e-13)
     g_fine = _run(loop, jnp.asarray(15.5), x0, 3.0, 2000.0, 1e-8, 1e-10)[1]
-    assert abs(float(g_loose) - float(g_ref)) < 1e-6
-    assert abs(float(g_fine) - float(g_ref)) < 0.05 * abs(float(g_ref)) + 2e-3
+    assert int(h_tight.failed_segment) == 0
+    assert int(h_tight.steps) > int(h_ref.steps), (int(h_tight.steps), int(h_ref.steps))
+    assert abs(float(g_tight) - float(g_ref)) < 1e-6
+    assert abs(float(g_fine) - float(g_ref)) < 0.05 * abs(float(g_ref))
 
 
 def test_stored_eq26_size_is_recomputed():
@@ -110,13 +115,6 @@ def test_stored_eq26_size_is_recomputed():
     assert not bool(np.any(fit.clipped))
     np.testing.assert_allclose(np.asarray(fit.size), presets.EQ26_VISCOUS_SIZE, rtol=1e-9)
     np.testing.assert_allclose(np.asarray(CFG.dampers.viscous_size), presets.EQ26_VISCOUS_SIZE)
-
-
-def test_passive_raises_and_active_fixed_design_raises_more():
-    none, passive = api.flutter(CFG), api.flutter(CFG, "passive")
-    fixed = dataclasses.replace(CFG, control=dataclasses.replace(CFG.control, design_speed=12.5))
-    active = api.flutter(fixed, "active")
-    assert none.flutter_speed_m_s < passive.flutter_speed_m_s < active.flutter_speed_m_s
 
 
 def test_smoothed_energy_gradient_through_diffrax():
@@ -200,7 +198,10 @@ def test_simulate_bad_input(argv, needles):
     assert_invalid(harwing("simulate", *argv, "--json"), *needles)
 
 
-def test_flutter_clipped_small_range():
+def test_flutter_mr_on_small_range():
+    """The MR damper held at Vmax flutters inside 10-14 m/s: the search reports a bracket no
+    wider than its tolerance, holding the speed, inside the first grid interval where the
+    growth rate changes sign, and the runs at the bracket's ends change sign too."""
     result = harwing_ok(
         "flutter",
         "--control",
@@ -214,7 +215,15 @@ def test_flutter_clipped_small_range():
         "--json",
     )
     assert result["control"] == "mr-on"
-    assert len(result["grid_m_s"]) == len(result["growth_rates_per_s"])
-    if result["found"]:
-        a, b = result["bracket_m_s"]
-        assert b - a <= 0.05 + 1e-12
+    grid, rates = np.asarray(result["grid_m_s"]), np.asarray(result["growth_rates_per_s"])
+    assert len(grid) == len(rates) and grid[0] == 10.0 and grid[-1] == 14.0
+    assert result["found"] is True and result["reason"] == "found", result
+    a, b = result["bracket_m_s"]
+    assert 0 < b - a <= 0.05 + 1e-12
+    assert a <= result["flutter_speed_m_s"] <= b
+    k = int(np.argmax(rates >= 0))  # the first grid speed whose run does not decay
+    assert k > 0 and np.all(rates[:k] < 0) and rates[k] >= 0, (grid, rates)
+    assert grid[k - 1] <= a < b <= grid[k], (a, b, grid[k - 1], grid[k])
+    cfg = dataclasses.replace(CFG, simulation=dataclasses.replace(CFG.simulation, duration=1.0))
+    at_a, at_b = (float(timedomain.growth_rates(cfg, [u], "mr-on")[0]) for u in (a, b))
+    assert at_a < 0 <= at_b, (at_a, at_b)

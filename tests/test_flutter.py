@@ -2,6 +2,7 @@
 
 import dataclasses
 import os
+import re
 import subprocess
 import sys
 
@@ -324,7 +325,9 @@ def test_non_finite_system_is_reported_not_hidden():
     cp = critical_point(_Broken(), 0.1, 5.0, 10)
     assert int(cp.flutter_status) == FlutterStatus.NON_FINITE
     assert np.isnan(float(cp.flutter_speed))
-    with pytest.raises(Exception, match="non-finite"):  # throw: raised, not reported
+    # throw: raised, not reported, as equinox's runtime error (a RuntimeError) that says why.
+    message = re.escape(FlutterStatus.NON_FINITE.message)
+    with pytest.raises(eqx.EquinoxRuntimeError, match=message):
         jax.block_until_ready(critical_point(_Broken(), 0.1, 5.0, 10, throw=True).flutter_speed)
     found = critical_point(_Rotating(*map(jnp.asarray, (2.0, 3.0, 0.7))), 0.1, 5.0, 50, throw=True)
     assert float(found.flutter_speed) == pytest.approx(np.sqrt(2.0), rel=1e-14)

@@ -12,12 +12,11 @@ CARE, the separation principle, a matrix-exponential run of the closed loop.
 import dataclasses
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg as sl
-from scipy.optimize import linear_sum_assignment
+from scipy.optimize import brentq, linear_sum_assignment
 
 from harwing_jax import api, presets
 from harwing_jax.control import (
@@ -34,27 +33,12 @@ from harwing_jax.control import (
     lqr_gain,
 )
 from harwing_jax.devices import IdealActuator
-from harwing_jax.model import assemble
 
-from helpers import as_arrays
+from helpers import as_arrays, assemble_jit
 
-jax.config.update("jax_enable_x64", True)
-
-_assemble = eqx.filter_jit(assemble)
 _state_matrix = eqx.filter_jit(lambda loop, U: loop.state_matrix(U))
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_blas_thread():
-    """One OpenBLAS thread (shared by SciPy and JAX's CPU LAPACK kernels), whose spinning
-    workers make small solves up to 100x slower on two busy cores; see test_riccati.py."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        yield
-        return
-    with threadpool_limits(1, user_api="blas"):
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +48,7 @@ def cfg():
 
 @pytest.fixture(scope="module")
 def plant(cfg):
-    return _assemble(as_arrays(cfg.parameters), "modal")
+    return assemble_jit(as_arrays(cfg.parameters), "modal")
 
 
 def control_with(cfg, **changes):
@@ -189,7 +173,7 @@ def test_controller_interface(plant, loops):
 def test_modal_and_strip_designs_are_the_same_controller(cfg, plant):
     """The LQG transfer function from the sensors to the hinge moments, designed on either
     lag realization, at a few frequencies (rad/s)."""
-    strips = _assemble(as_arrays(cfg.parameters), "strips")
+    strips = assemble_jit(as_arrays(cfg.parameters), "strips")
 
     def response(p, omega):
         f = design_lqg(p, 15.0, cfg.parameters.control)
@@ -248,15 +232,56 @@ def test_bad_input_and_failed_designs_are_reported(cfg, plant):
     assert np.all(np.isnan(_state_matrix(scheduled, jnp.asarray(15.0))[plant.n_states :]))
 
 
-def test_active_scheme_raises_the_flutter_speed(cfg):
+def _flutter_speed(max_real_part, coarse):
+    """The first speed of ``coarse`` (m/s) past which ``max_real_part`` turns positive,
+    refined by Brent's method to float64 resolution."""
+    values = np.array([max_real_part(u) for u in coarse])
+    k = int(np.argmax(values > 0))
+    assert k > 0 and values[k] > 0 and values[k - 1] < 0, values
+    eps = np.finfo(float).eps
+    return brentq(max_real_part, coarse[k - 1], coarse[k], xtol=1e-13, rtol=4 * eps)
+
+
+def test_passive_and_active_flutter_speeds_against_scipy(cfg, plant):
+    """Independent references in NumPy/SciPy on the modal-lag plant the flutter search uses:
+    the Eq. 26 viscous dampers, A(U) - B_D diag(C_D) R_D; and the LQG fixed at 12.5 m/s with
+    ideal actuators, u = -K xhat applied as it is, whose closed loop on (X, xhat) is
+    [[A(U), -B K], [L C, A(U_d) - B K - L C]] with K and L from SciPy's CARE."""
+    control = cfg.parameters.control
+    A, B, C = plant.state_matrix, np.asarray(plant.inputs), np.asarray(plant.measurement())
+    coarse = np.arange(13.0, 25.5, 1.0)
+
+    sizes = np.asarray(cfg.parameters.dampers.viscous_size)
+    damped = B @ (sizes[:, None] * np.asarray(plant.damper_rate()))
+    ref_passive = _flutter_speed(lambda U: max_real(np.asarray(A(U)) - damped), coarse)
+
+    Ud = 12.5
+    Ad = np.asarray(A(Ud))
+    R = float(control.input_weight) * np.eye(B.shape[1])
+    Q = float(control.state_weight) * np.asarray(plant.structural_energy_weight())
+    K = np.linalg.solve(R, B.T @ sl.solve_continuous_are(Ad, B, Q, R))
+    V = float(control.measurement_noise) * np.eye(C.shape[0])
+    W = float(control.process_noise) * B @ B.T
+    L = sl.solve_continuous_are(Ad.T, C.T, W, V) @ C.T @ np.linalg.inv(V)
+    estimator = Ad - B @ K - L @ C
+
+    def closed(U):
+        return np.block([[np.asarray(A(U)), -B @ K], [L @ C, estimator]])
+
+    ref_active = _flutter_speed(lambda U: max_real(closed(U)), coarse)
+
     assert control_named("active") == Active()
     assert Active().extra_states(cfg.parameters, "modal") == 16
     assert api._states(cfg, Active()) == 96
-    fixed = dataclasses.replace(cfg, control=control_with(cfg, design_speed=12.5))
-    rep = api.flutter(fixed, "active")
-    # Above the uncontrolled 12.5 m/s: 15.22 m/s with weights 1/1 when written, 17.73 m/s
-    # with the Bryson's-rule defaults.
-    assert rep.found and 16.0 < rep.flutter_speed_m_s < 19.0
+    none, passive = api.flutter(cfg), api.flutter(cfg, "passive")
+    fixed = dataclasses.replace(cfg, control=control_with(cfg, design_speed=Ud))
+    active = api.flutter(fixed, "active")
+    # 12.5 m/s uncontrolled, 15.21 m/s with the Eq. 26 dampers, 17.73 m/s for the LQG with
+    # the Bryson's-rule defaults (15.22 m/s with weights 1/1 when written).
+    assert none.found and passive.found and active.found
+    assert passive.flutter_speed_m_s == pytest.approx(ref_passive, rel=1e-9)
+    assert active.flutter_speed_m_s == pytest.approx(ref_active, rel=1e-9)
+    assert none.flutter_speed_m_s < passive.flutter_speed_m_s < active.flutter_speed_m_s
     # Scheduled on the airspeed, with the exact plant: stable wherever the design exists
     # (separation principle), so no flutter in the preset's range.
     rep = api.flutter(cfg, "active")

@@ -16,7 +16,6 @@ import jax.numpy as jnp
 import mr_reference
 import numpy as np
 import pytest
-from test_cli import assert_invalid, assert_png, harwing, harwing_ok
 
 from harwing_jax.devices import (
     AbstractHingeDevice,
@@ -33,6 +32,8 @@ from harwing_jax.devices import (
 )
 from harwing_jax.params import mr_from_paper_units
 from harwing_jax.simulate import DamperLoop, damper_loop
+
+from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
 VOLTAGES = (0.0, 1.0, 2.0, 3.0, 4.0)
 LOOP_KEYS = {

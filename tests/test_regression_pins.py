@@ -9,11 +9,12 @@ architecture change. The new flutter search (Newton on the tracked branch instea
 bisection, scale-robust structural modes, the modal lag states) moves the crossing by ~1e-14,
 and the implicit gradient is only as accurate as the SVD null vectors behind it: on Goland
 the paper's strip lag states and the modal ones give gradients 3.6e-9 apart, both within
-the noise of a Richardson central difference. Gradients therefore compare at 1e-8 (the
-finite-difference checks in test_flutter.py hold them to 1e-5 independently).
+the noise of a Richardson central difference. Goland's gradients therefore compare at 1e-8;
+every other case stayed within 1.4e-13 (or the absolute term for zero-by-symmetry entries)
+and keeps 1e-9 (the finite-difference checks in test_flutter.py hold them to 1e-5
+independently).
 """
 
-import dataclasses
 import json
 import pathlib
 
@@ -24,9 +25,15 @@ from harwing_jax import presets
 from harwing_jax.api import flutter, flutter_speed_gradient
 from harwing_jax.config import flat_float_keys, get_value
 
+from helpers import with_dampers, with_model, with_wing
+
 PINS = json.loads((pathlib.Path(__file__).parent / "data" / "regression_pins.json").read_text())
 RTOL = 1e-12
-GRADIENT_RTOL = 1e-8
+GRADIENT_RTOL = 1e-9
+GRADIENT_RTOL_BY_PRESET = {"goland": 1e-8}
+"""Goland's gradient moved by 3.68e-9 (relative) with the modal lag states and the new
+search: the SVD null vectors behind the implicit gradient are only that accurate there. The
+other presets moved by at most 1.4e-13 and keep GRADIENT_RTOL."""
 
 
 PIN_VISCOUS_SIZE = 5.0
@@ -37,14 +44,11 @@ default does not pass for a change of behaviour."""
 
 def _hu_zhou_2007():
     c = presets.hu_zhou_2007()
-    size = np.full(c.dampers.n_dampers, PIN_VISCOUS_SIZE)
-    return dataclasses.replace(c, dampers=dataclasses.replace(c.dampers, viscous_size=size))
+    return with_dampers(c, c.dampers.positions, np.full(c.dampers.n_dampers, PIN_VISCOUS_SIZE))
 
 
 def _flexible_aileron():
-    c = _hu_zhou_2007()
-    c = dataclasses.replace(c, model=dataclasses.replace(c.model, n_aileron=2))
-    return dataclasses.replace(c, wing=dataclasses.replace(c.wing, hinge_stiffness=50.0))
+    return with_wing(with_model(_hu_zhou_2007(), n_aileron=2), hinge_stiffness=50.0)
 
 
 CONFIGS = {
@@ -77,7 +81,8 @@ def test_pinned_flutter_point_and_gradient(case):
     keys = flat_float_keys(cfg)
     assert sorted(keys) == sorted(pin["gradient"])
     scale = max(abs(v) for v in pin["gradient"].values())
+    rtol = GRADIENT_RTOL_BY_PRESET.get(name, GRADIENT_RTOL)
     for key in keys:
         value = float(np.asarray(get_value(grad, key)))
         # Zero-by-symmetry entries are roundoff: compare them against the largest entry.
-        assert _close(value, pin["gradient"][key], GRADIENT_RTOL, 1e-13 * scale), (key, value)
+        assert _close(value, pin["gradient"][key], rtol, 1e-13 * scale), (key, value)

@@ -8,6 +8,7 @@ module-level, so each matrix shape compiles once.
 """
 
 import dataclasses
+import re
 
 import equinox as eqx
 import jax
@@ -18,30 +19,14 @@ import scipy.linalg as sl
 
 from harwing_jax import presets
 from harwing_jax.control import riccati
-from harwing_jax.model import assemble
 
-from helpers import as_arrays, with_model
-
-jax.config.update("jax_enable_x64", True)
+from helpers import as_arrays, assemble_jit, with_model
 
 _solve_care = jax.jit(riccati.solve_care)
 _kalman = jax.jit(riccati.kalman)
 _lyapunov = jax.jit(riccati.solve_lyapunov)
-_assemble = eqx.filter_jit(assemble)
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_blas_thread():
-    """One OpenBLAS thread while this module runs. JAX's CPU LAPACK kernels and SciPy share
-    OpenBLAS, whose worker threads spin-wait: on two cores shared with other processes a
-    88-state solve took 2.8 s instead of 30 ms with its default two threads."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: only the speed depends on it
-        yield
-        return
-    with threadpool_limits(1, user_api="blas"):
-        yield
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 def relerr(x, ref):
@@ -54,7 +39,7 @@ def plants():
     cfg = presets.preset("hu-zhou-2007")
     out = {}
     for n_strips in (20, 40):
-        plant = _assemble(as_arrays(with_model(cfg, n_strips=n_strips).parameters), "strips")
+        plant = assemble_jit(as_arrays(with_model(cfg, n_strips=n_strips).parameters), "strips")
         out[plant.n_states] = {
             "A": lambda U, p=plant: np.asarray(p.state_matrix(U)),
             "B": np.asarray(plant.inputs),
@@ -155,7 +140,11 @@ def test_failure_is_flagged_inside_jit_and_raised_in_words_outside():
     # An undamped, unweighted, unactuated oscillator: Hamiltonian eigenvalues on the axis.
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
     _, info = _solve_care(A, np.zeros((2, 1)), np.zeros((2, 2)), np.eye(1))
-    assert not bool(info.ok) and isinstance(info.failure(), str)
+    assert not bool(info.ok)
+    unstable = r"^no stabilising solution was found: the closed loop it gives is not stable \("
+    assert re.match(unstable, info.failure()), info.failure()
+    with pytest.raises(FloatingPointError, match=r"^oscillator: " + unstable[1:]):
+        riccati.raise_if_failed(info, "oscillator")
     # Under a trace there is nothing to raise: the flag is the report.
     flag = jax.jit(lambda *a: (riccati.raise_if_failed(riccati.solve_care(*a)[1], "x"), 0)[1])
     assert flag(*_unstabilisable()) == 0

@@ -206,3 +206,32 @@ def test_near_vacuum_the_wing_is_neutral_not_divergent(rho):
 def test_eigen_solves_are_a_fifth_of_the_fixed_grid_and_bisection():
     for cfg in (presets.hu_zhou_2007(), presets.goland(), presets.hu_zhou_2007_literal()):
         assert int(flutter_point(cfg).eigen_solves) <= 261 // 5
+
+
+class _RealRoot(eqx.Module):
+    """One real eigenvalue U - root and a stable pair: det changes sign only at ``root``."""
+
+    root: jax.Array
+
+    def state_matrix(self, U):
+        return _blocks(jnp.reshape(U - self.root, (1, 1)), _pair(-1.0 + 0 * U, 3.0))
+
+
+def test_divergence_is_not_hidden_by_an_unconfirmed_first_candidate():
+    """A parity flip that the determinant does not confirm (a roundoff pair, say) comes
+    first; the genuine sign change of det As(U) in a later interval must still be found."""
+    from harwing_jax.analysis.search import CROSSING, NONE, Candidates, refine_determinant
+
+    m = 4
+    a = jnp.asarray([1.0, 2.0, 3.0, 4.0])
+    zero = jnp.zeros(m, dtype=complex)
+    kind = jnp.asarray([CROSSING, NONE, CROSSING, NONE])  # [1, 2]: same sign; [3, 4]: root
+    cands = Candidates(
+        kind=kind, t=jnp.full(m, 0.5), a=a, b=a + 1.0, la=zero, dla=zero, lb=zero, dlb=zero
+    )
+    out = refine_determinant(_RealRoot(jnp.asarray(3.3)), cands, start=jnp.asarray(True))
+    assert bool(out.converged) and not bool(out.exhausted)
+    assert float(out.speed) == pytest.approx(3.3, rel=1e-12)
+    none = dataclasses.replace(cands, kind=jnp.asarray([CROSSING, NONE, NONE, NONE]))
+    out = refine_determinant(_RealRoot(jnp.asarray(3.3)), none, start=jnp.asarray(True))
+    assert bool(out.exhausted) and not bool(out.converged)

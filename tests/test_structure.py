@@ -22,9 +22,6 @@ from harwing_jax.model import structure
 
 from helpers import as_arrays, with_model, with_wing
 
-jax.config.update("jax_enable_x64", True)
-
-
 # ------------------------------------------------------------------ helpers
 
 _structural_model = eqx.filter_jit(structure.structural_model)

@@ -359,22 +359,44 @@ class DetOutcome(eqx.Module):
 def refine_determinant(
     system: PyTree, cands: Candidates, *, start: Bool[Array, ""], max_steps: int = 100
 ) -> DetOutcome:
-    """Divergence: the root of det As(U) in the first candidate interval, by the Illinois
-    method on det As(U) / |det As(a)| (log-determinants, so nothing overflows). A real
-    eigenvalue passing through zero is exactly a sign change of the determinant, and a
-    determinant costs one LU factorisation, not an eigen-solve."""
+    """Divergence: the root of det As(U) in the first candidate interval whose ends the
+    determinant confirms (opposite signs), by the Illinois method on det As(U) / |det As(a)|
+    (log-determinants, so nothing overflows). A real eigenvalue passing through zero is
+    exactly a sign change of the determinant, and a determinant costs one LU factorisation,
+    not an eigen-solve."""
     m = cands.kind.shape[0]
-    c = jnp.min(jnp.where(cands.kind > NONE, jnp.arange(m), m))
-    none = c >= m
-    c = jnp.minimum(c, m - 1)
-    a, b = cands.a[c], cands.b[c]
+    idx = jnp.arange(m)
 
     def logdet(u):
         sign, log = jnp.linalg.slogdet(system.state_matrix(u))
         return sign, log
 
-    sa, la = logdet(a)
-    sb, lb = logdet(b)
+    def after(c):
+        return jnp.min(jnp.where((cands.kind > NONE) & (idx > c), idx, m))
+
+    def ends(c):
+        c = jnp.minimum(c, m - 1)
+        return (*logdet(cands.a[c]), *logdet(cands.b[c]))
+
+    # A parity change that the determinant does not confirm (the same sign at both ends)
+    # came from roundoff flipping a near-zero pair: look on to the next candidate, so that
+    # such a flip cannot hide a genuine divergence at a higher speed.
+    def unconfirmed(s):
+        c, looked, (sa, _, sb, _) = s
+        return (c < m) & (sa * sb >= 0)
+
+    def next_candidate(s):
+        c, looked, _ = s
+        c = after(c)
+        return c, looked + 1, ends(c)
+
+    first = after(jnp.asarray(-1))
+    c, looked, (sa, la, sb, lb) = jax.lax.while_loop(
+        unconfirmed, next_candidate, (first, jnp.asarray(1), ends(first))
+    )
+    none = c >= m
+    c = jnp.minimum(c, m - 1)
+    a, b = cands.a[c], cands.b[c]
     a0, b0 = a, b
 
     def value(u):
@@ -412,11 +434,9 @@ def refine_determinant(
     state = dict(a=a, b=b, fa=fa, fb=fb, side=jnp.asarray(0), n=jnp.asarray(0))
     state.update(ok=jnp.asarray(False), u=0.5 * (a + b), done=none | ~start | ~straddle)
     final = jax.lax.while_loop(lambda s: ~s["done"], body, state)
-    # A parity change that the determinant does not confirm (its sign is the same at both
-    # ends) came from roundoff flipping a near-zero pair: no divergence there.
     return DetOutcome(
         speed=final["u"],
         converged=final["ok"] & straddle & ~none,
         exhausted=none | ~straddle,
-        solves=final["n"] + 2,
+        solves=final["n"] + 2 * looked,
     )

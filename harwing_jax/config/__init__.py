@@ -11,6 +11,7 @@ from .schema import flat_float_keys as flat_float_keys
 from .schema import get_value as get_value
 from .schema import key_named as key_named
 from .schema import keys as keys
+from .schema import parse_name as parse_name
 from .validation import check_speed_range as check_speed_range
 from .validation import require_x64 as require_x64
 from .validation import validate as validate

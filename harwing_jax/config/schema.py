@@ -27,6 +27,7 @@ __all__ = [
     "get_value",
     "key_named",
     "keys",
+    "parse_name",
     "sections",
 ]
 
@@ -146,17 +147,22 @@ def flat_float_keys(cfg: Any) -> list[str]:
 _KEY_RE = re.compile(r"^([a-z_]+)\.([A-Za-z_0-9]+)(?:\[(\d+)\])?$")
 
 
+def parse_name(name: str) -> tuple[Key, int | None]:
+    """``section.key`` or ``section.key[i]``: its Key and the index (None without one)."""
+    match = _KEY_RE.match(name) if isinstance(name, str) else None
+    if not match:
+        raise ValueError(f"{name}: expected SECTION.KEY or SECTION.KEY[INDEX]")
+    section, field, index = match.groups()
+    return key_named(f"{section}.{field}"), None if index is None else int(index)
+
+
 def get_value(tree: Any, name: str) -> Any:
     """The leaf named ``section.key`` (or element ``section.key[i]``) of ``tree``, as stored.
 
     Works on a Config, a Parameters, or any tree shaped like one, such as the gradient that
     ``jax.grad`` returns.
     """
-    match = _KEY_RE.match(name) if isinstance(name, str) else None
-    if not match:
-        raise ValueError(f"{name}: expected SECTION.KEY or SECTION.KEY[INDEX]")
-    section, field, index = match.groups()
-    k = key_named(f"{section}.{field}")
+    k, index = parse_name(name)
     value = k.get(tree)
     if index is None:
         return value

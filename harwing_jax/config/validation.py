@@ -14,24 +14,12 @@ import jax
 import numpy as np
 
 from ..params import Config
-from ..rules import Real, is_tracer
+from ..rules import Real, is_tracer, require_x64
 from .schema import Key, keys
 
 __all__ = ["check_speed_range", "require_x64", "validate"]
 
 _passed: weakref.WeakValueDictionary[int, Config] = weakref.WeakValueDictionary()
-
-
-def require_x64() -> None:
-    """Refuse to run in float32: flutter eigenvalues and Riccati solves need float64 (SPEC 1).
-
-    Entry points (CLI, tests, studies) switch x64 on; importing the library never does.
-    """
-    if not jax.config.jax_enable_x64:
-        raise RuntimeError(
-            "harwing_jax needs float64: call jax.config.update('jax_enable_x64', True) "
-            "before using it"
-        )
 
 
 def _fmt(value: Any) -> str:

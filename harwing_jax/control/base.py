@@ -76,6 +76,17 @@ class AbstractController(eqx.Module):
         """The controller as a linear system at ``speed``, or None if it is nonlinear."""
         return None
 
+    def desired_moment(
+        self,
+        plant: Plant,
+        speed: Float[Array, ""],
+        x: Float[Array, " n_states"],
+        state: Float[Array, " n_c"],
+    ) -> Float[Array, " n_dampers"]:
+        """The hinge moments (N m) the law would apply with ideal actuators (what a
+        semi-active law tracks); zero for a law without such a target."""
+        return jnp.zeros((plant.n_dampers,))
+
     def at_speed(self, plant: Plant, speed: Float[Array, ""]) -> AbstractController:
         """The controller with its design fixed at ``speed`` (m/s).
 

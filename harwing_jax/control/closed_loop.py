@@ -49,11 +49,9 @@ class ClosedLoop(eqx.Module):
     @property
     def is_linear(self) -> bool:
         n = self.plant.n_dampers
-        zero = jnp.zeros(())
-        return (
-            self.device.linear_gains(n) is not None
-            and self.controller.linear(self.plant, zero) is not None
-        )
+        # Traced for its structure only: a design's Riccati solves need not run to say this.
+        linear = eqx.filter_eval_shape(self.controller.linear, self.plant, jnp.zeros(()))
+        return self.device.linear_gains(n) is not None and linear is not None
 
     def state_matrix(self, speed: Float[Array, ""]) -> Float[Array, "n n"]:
         """The closed-loop state matrix on [X, xc] at ``speed`` (m/s)."""
@@ -85,26 +83,35 @@ class ClosedLoop(eqx.Module):
             self.controller.initial_state(self.plant),
         )
 
-    def moments(self, speed, y) -> tuple[Array, Array]:
-        """(command, applied hinge moments) in state ``y``."""
+    def _hinge(self, x: Float[Array, " n_states"]) -> tuple[Array, Array]:
+        shapes = self.plant.damper_shapes
+        return shapes @ x[self.plant.q], shapes @ x[self.plant.qdot]
+
+    def moments(self, speed, y, command=None) -> tuple[Array, Array]:
+        """(command, applied hinge moments) in state ``y``; the law is evaluated unless a
+        ``command`` is given (a sampled law's held value)."""
         x, s_dev, xc = y
-        plant = self.plant
-        beta = plant.damper_shapes @ x[plant.q]
-        rate = plant.damper_shapes @ x[plant.qdot]
-        measured = None
-        if self.controller.reads_moment:
-            measured = self.device.moment(beta, rate, s_dev, jnp.zeros_like(beta))
-        command = self.controller.command(plant, speed, x, xc, measured)
+        beta, rate = self._hinge(x)
+        if command is None:
+            measured = None
+            if self.controller.reads_moment:
+                measured = self.device.moment(beta, rate, s_dev, jnp.zeros_like(beta))
+            command = self.controller.command(self.plant, speed, x, xc, measured)
         return command, self.device.moment(beta, rate, s_dev, command)
 
-    def vector_field(self, t, y: PyTree, speed: Float[Array, ""]) -> PyTree:
-        """d/dt of (X, device states, controller states): the time-domain closed loop."""
+    def vector_field(
+        self, t, y: PyTree, speed: Float[Array, ""], *, state_matrix=None, command=None
+    ) -> PyTree:
+        """d/dt of (X, device states, controller states): the time-domain closed loop.
+
+        ``state_matrix``: As(speed) formed once by the caller (a solver evaluates this at
+        every stage); ``command``: a held command instead of the law evaluated now."""
         x, s_dev, xc = y
         plant = self.plant
-        command, u = self.moments(speed, y)
-        beta = plant.damper_shapes @ x[plant.q]
-        rate = plant.damper_shapes @ x[plant.qdot]
-        dx = plant.state_matrix(speed) @ x + plant.inputs @ u
+        A = plant.state_matrix(speed) if state_matrix is None else state_matrix
+        command, u = self.moments(speed, y, command)
+        beta, rate = self._hinge(x)
+        dx = A @ x + plant.inputs @ u
         ds = self.device.state_rate(beta, rate, s_dev, command)
         dxc = self.controller.state_rate(plant, speed, x, xc, u)
         return dx, ds, dxc

@@ -99,7 +99,9 @@ class Active(AbstractControl):
         return plant_states(parameters.model, lag)  # the LQG estimate copies the plant
 
     def build(self, parameters, plant):
-        return ClosedLoop(plant=plant, device=IdealActuator(), controller=LQG(parameters.control))
+        return ClosedLoop(
+            plant=plant, device=IdealActuator(), controller=LQG.around(plant, parameters.control)
+        )
 
 
 def closed_loop(

@@ -44,6 +44,7 @@ import math
 from typing import ClassVar
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
@@ -51,7 +52,7 @@ from jaxtyping import Array, Bool, Float
 
 from ..model import Plant
 from ..params import Control
-from ..rules import is_tracer, rule_of, unit_of
+from ..rules import Real, is_tracer, rule_of, unit_of
 from .base import AbstractController, LinearController
 from .riccati import CareInfo, kalman, lqr, raise_if_failed
 
@@ -127,13 +128,7 @@ class FixedLQG(AbstractController):
     def n_states(self, plant):
         return self.gain.shape[1]
 
-    def desired_moment(
-        self,
-        plant: Plant,
-        speed: Float[Array, ""],
-        x: Float[Array, " n_states"],
-        state: Float[Array, " n_c"],
-    ) -> Float[Array, " n_dampers"]:
+    def desired_moment(self, plant, speed, x, state):
         """f_c = -K xhat: the hinge moments (N m) the LQG law asks for."""
         return -self.gain @ state
 
@@ -149,13 +144,12 @@ class FixedLQG(AbstractController):
 
     def linear(self, plant, speed):
         LC = self.estimator_gain @ self.model_output
-        n = self.gain.shape[1]
         return LinearController(
             A=self.model_state - LC,
             Bx=self.estimator_gain @ plant.measurement(),
             Bu=self.model_input,
             C=-self.gain,
-            Dx=jnp.zeros((self.gain.shape[0], n)),
+            Dx=jnp.zeros((self.gain.shape[0], plant.n_states)),
         )
 
 
@@ -163,26 +157,46 @@ class LQG(AbstractController):
     """The LQG controller of SPEC 7, designed from ``weights`` on the plant it is used with,
     at ``weights.design_speed`` or (unset) at the airspeed of each evaluation.
 
-    Every method designs it afresh at the speed it is given (two Riccati equations): the
-    linear analyses need exactly that, a scheduled gain being a function of the speed. A
-    time-domain run should call :meth:`at_speed` once and integrate the :class:`FixedLQG`.
+    Scheduled, every method designs it afresh at the speed it is given (two Riccati
+    equations): a scheduled gain is a function of the speed. With a design speed the design
+    is the same at every speed, so :meth:`around` makes it once, when the loop is built, and
+    the flutter search reuses it at each of its speeds. A time-domain run should call
+    :meth:`at_speed` once and integrate the :class:`FixedLQG`.
     """
 
     weights: Control
     """State and input weights, noise intensities, design speed."""
+    fixed: FixedLQG | None = None
+    """The design at ``weights.design_speed``, made by :meth:`around`; None: designed at
+    every call (also when the design speed is unset, whatever this holds)."""
 
     reads_moment: ClassVar[bool] = False
+
+    @classmethod
+    def around(cls, plant: Plant, weights: Control) -> LQG:
+        """The controller for ``plant`` with its fixed design (if any) made once, here."""
+        u_d = jnp.asarray(weights.design_speed, dtype=float)
+
+        def design():
+            return cls(weights).design(plant, u_d)[0]
+
+        def unused():  # scheduled (NaN): zeros of the design's shapes keep one tree structure
+            return jtu.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(design))
+
+        return cls(weights, jax.lax.cond(jnp.isnan(u_d), unused, design))
 
     def n_states(self, plant):
         return plant.n_states
 
     def design(self, plant: Plant, speed: Float[Array, ""]) -> tuple[FixedLQG, CareInfo, CareInfo]:
-        """(controller, LQR diagnostics, Kalman diagnostics) at ``speed``; never raises."""
+        """(controller, LQR diagnostics, Kalman diagnostics) at ``speed``; never raises: the
+        controller's gains are NaN if either Riccati solve failed."""
         K, lqr_info = lqr_design(plant, speed, self.weights)
         L, kalman_info = kalman_design(plant, speed, self.weights)
+        ok = lqr_info.ok & kalman_info.ok
         fixed = FixedLQG(
-            gain=K,
-            estimator_gain=L,
+            gain=jnp.where(ok, K, jnp.nan),
+            estimator_gain=jnp.where(ok, L, jnp.nan),
             model_state=plant.state_matrix(design_speed(self.weights, speed)),
             model_input=plant.inputs,
             model_output=plant.measurement(),
@@ -191,13 +205,11 @@ class LQG(AbstractController):
 
     def at_speed(self, plant, speed) -> FixedLQG:
         """The design at ``speed``, its gains NaN if either Riccati solve failed."""
-        fixed, lqr_info, kalman_info = self.design(plant, speed)
-        ok = lqr_info.ok & kalman_info.ok
-        return dataclasses.replace(
-            fixed,
-            gain=jnp.where(ok, fixed.gain, jnp.nan),
-            estimator_gain=jnp.where(ok, fixed.estimator_gain, jnp.nan),
-        )
+        if self.fixed is None:
+            return self.design(plant, speed)[0]
+        scheduled = jnp.isnan(jnp.asarray(self.weights.design_speed, dtype=float))
+        fixed = self.fixed
+        return jax.lax.cond(scheduled, lambda: self.design(plant, speed)[0], lambda: fixed)
 
     def desired_moment(self, plant, speed, x, state):
         """f_c = -K xhat (N m) of the design at ``speed``; see :meth:`FixedLQG.desired_moment`."""
@@ -235,15 +247,8 @@ def _checked_speed(plant: Plant, speed) -> Array:
         raise ValueError(f"plant: expected a harwing_jax Plant, got {type(plant).__name__}")
     if plant.n_dampers < 1:
         raise ValueError("dampers.positions is empty: the design needs at least one damper")
-    if not is_tracer(speed):
-        try:
-            value = float(np.asarray(speed, dtype=float))
-        except (TypeError, ValueError, OverflowError):
-            raise ValueError(f"speed = {speed!r} is invalid: must be one number (m/s)") from None
-        if not (math.isfinite(value) and value > 0):
-            # At U = 0 the lag poles sit at the origin, unweighted: no stabilising solution.
-            raise ValueError(f"speed = {value!r} is invalid: must be > 0 (m/s)")
-    return jnp.asarray(speed, dtype=float)
+    # > 0: at U = 0 the lag poles sit at the origin, unweighted, with no stabilising solution.
+    return jnp.asarray(Real(gt=0).check("speed", speed, "m/s"), dtype=float)
 
 
 def _where(control: Control, speed: Array) -> str:
@@ -299,12 +304,7 @@ def design_lqg(plant: Plant, speed: Float[Array, ""], control: Control) -> Fixed
     at = _where(control, speed)
     raise_if_failed(lqr_info, f"control: the LQR design{at} failed")
     raise_if_failed(kalman_info, f"control: the Kalman filter design{at} failed")
-    ok = lqr_info.ok & kalman_info.ok
-    return dataclasses.replace(
-        fixed,
-        gain=jnp.where(ok, fixed.gain, jnp.nan),
-        estimator_gain=jnp.where(ok, fixed.estimator_gain, jnp.nan),
-    )
+    return fixed
 
 
 # ------------------------------------------------------------------ Eq. 26

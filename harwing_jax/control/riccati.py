@@ -86,8 +86,6 @@ from .sign_function import (
 
 __all__ = [
     "CareInfo",
-    "care_residual",
-    "is_stabilising",
     "kalman",
     "lqr",
     "raise_if_failed",
@@ -361,35 +359,6 @@ def solve_care(
     return X, _unpack(info)
 
 
-def care_residual(
-    A: Float[ArrayLike, "n n"],
-    B: Float[ArrayLike, "n m"],
-    Q: Float[ArrayLike, "n n"],
-    R: Float[ArrayLike, "m m"],
-    X: Float[ArrayLike, "n n"],
-) -> Float[Array, "n n"]:
-    """The residual matrix A^T X + X A - X B R^-1 B^T X + Q."""
-    A, B, Q, R = _validate_care(A, B, Q, R, "care_residual")
-    X = jnp.asarray(X, A.dtype)
-    if X.shape != A.shape:
-        raise ValueError(f"care_residual: X must have shape {A.shape}, got {X.shape}")
-    return A.T @ X + X @ A - X @ B @ jnp.linalg.solve(_sym(R), B.T @ X) + _sym(Q)
-
-
-def is_stabilising(
-    A: Float[ArrayLike, "n n"],
-    B: Float[ArrayLike, "n m"],
-    R: Float[ArrayLike, "m m"],
-    X: Float[ArrayLike, "n n"],
-    margin: float = 0.0,
-) -> Bool[Array, ""]:
-    """Whether max Re eig(A - B R^-1 B^T X) < -margin (a nonsymmetric eigen-solve, CPU only;
-    :attr:`CareInfo.stability_error` is the certificate that needs none)."""
-    A, B, R, X = (jnp.asarray(x) for x in (A, B, R, X))
-    Ac = A - B @ jnp.linalg.solve(_sym(R), B.T @ X)
-    return jnp.max(jnp.real(jnp.linalg.eigvals(Ac))) < -margin
-
-
 def lqr(
     A: Float[ArrayLike, "n n"],
     B: Float[ArrayLike, "n m"],
@@ -401,8 +370,8 @@ def lqr(
     """The LQR gain K = R^-1 B^T X for u = -K x (X from :func:`solve_care`), with the
     solve's diagnostics."""
     A, B, Q, R = _validate_care(A, B, Q, R, "lqr")
-    X, info = solve_care(A, B, Q, R, balance=balance)
-    return jnp.linalg.solve(_sym(R), B.T @ X), info
+    X, info, _ = _care(A, B, _sym(Q), _sym(R), balance)  # validated once, above
+    return jnp.linalg.solve(_sym(R), B.T @ X), _unpack(info)
 
 
 def kalman(
@@ -446,5 +415,5 @@ def kalman(
     At, Ct, Qd, V = _validate_care(
         A.T, C.T, G @ _sym(W) @ G.T, V, fn, names=("A^T", "C^T", "G W G^T", "V")
     )
-    P, info = solve_care(At, Ct, Qd, V, balance=balance)
-    return P @ jnp.linalg.solve(_sym(V), Ct.T).T, info
+    P, info, _ = _care(At, Ct, _sym(Qd), _sym(V), balance)  # validated once, above
+    return P @ jnp.linalg.solve(_sym(V), Ct.T).T, _unpack(info)

@@ -42,7 +42,7 @@ class Clipped(AbstractControl):
 
     def build(self, parameters, plant):
         law = ClippedOptimal(
-            lqg=LQG(parameters.control),
+            lqg=LQG.around(plant, parameters.control),
             v_max=jnp.asarray(parameters.mr.v_max, dtype=float),
             width=None if self.width is None else jnp.asarray(self.width, dtype=float),
         )

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..model import Plant
-from .base import AbstractController, LinearController
+from .base import AbstractController
 
 __all__ = ["ClippedOptimal", "ConstantVoltage"]
 
@@ -71,7 +71,6 @@ class ConstantVoltage(AbstractController):
     """V."""
 
     reads_moment: ClassVar[bool] = False
-    sampled: ClassVar[bool] = False
 
     def n_states(self, plant: Plant) -> int:
         return 0
@@ -81,6 +80,3 @@ class ConstantVoltage(AbstractController):
 
     def state_rate(self, plant, speed, x, state, moment):
         return state
-
-    def linear(self, plant: Plant, speed: Float[Array, ""]) -> LinearController | None:
-        return None  # the devices it drives are nonlinear anyway

@@ -22,9 +22,6 @@ class IdealActuator(AbstractHingeDevice):
     n_states: ClassVar[int] = 0
     feedthrough: ClassVar[bool] = True
 
-    def initial_state(self, n_dampers):
-        return jnp.zeros((n_dampers, 0))
-
     def moment(self, deflection, rate, state, command):
         return command
 

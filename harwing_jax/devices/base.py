@@ -44,9 +44,10 @@ class AbstractHingeDevice(eqx.Module):
     feedthrough: ClassVar[bool]
     """Whether the moment depends directly on the command at the same instant."""
 
-    @abc.abstractmethod
     def initial_state(self, n_dampers: int) -> Float[Array, "n_dampers n_states"]:
-        """Internal states at rest (before any motion), one row per damper."""
+        """Internal states at rest (before any motion), one row per damper: zeros unless a
+        device says otherwise."""
+        return jnp.zeros((n_dampers, self.n_states))
 
     @abc.abstractmethod
     def moment(
@@ -79,9 +80,6 @@ class NoDevice(AbstractHingeDevice):
 
     n_states: ClassVar[int] = 0
     feedthrough: ClassVar[bool] = False
-
-    def initial_state(self, n_dampers):
-        return jnp.zeros((n_dampers, 0))
 
     def moment(self, deflection, rate, state, command):
         return jnp.zeros_like(rate)

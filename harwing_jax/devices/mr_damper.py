@@ -150,10 +150,6 @@ class MRHingeDamper(AbstractHingeDevice):
     n_states: ClassVar[int] = 2
     feedthrough: ClassVar[bool] = False
 
-    def initial_state(self, n_dampers: int) -> Float[Array, "n_dampers 2"]:
-        """At rest: z = 0 (no stroke history) and the driver off, u = 0."""
-        return jnp.zeros((n_dampers, self.n_states))
-
     def moment(self, deflection, rate, state, command):
         xdot = stroke_of_deflection(self.lever_arm, rate)
         f = force(self.mr, xdot, state[:, 0], state[:, 1])
@@ -165,6 +161,3 @@ class MRHingeDamper(AbstractHingeDevice):
         dz = z_rate(self.mr, xdot, state[:, 0])
         du = u_rate(self.mr, state[:, 1], v)
         return jnp.stack([dz, du], axis=-1)
-
-    def linear_gains(self, n_dampers):
-        return None

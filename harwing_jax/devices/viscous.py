@@ -21,9 +21,6 @@ class ViscousDamper(AbstractHingeDevice):
     n_states: ClassVar[int] = 0
     feedthrough: ClassVar[bool] = False
 
-    def initial_state(self, n_dampers):
-        return jnp.zeros((n_dampers, 0))
-
     def moment(self, deflection, rate, state, command):
         return -self.size * rate
 

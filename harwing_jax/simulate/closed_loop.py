@@ -74,39 +74,10 @@ class History(eqx.Module):
     unambiguous instability."""
 
 
-def _parts(loop: ClosedLoop, y):
-    x, s_dev, xc = y
-    plant = loop.plant
-    beta = plant.damper_shapes @ x[plant.q]
-    rate = plant.damper_shapes @ x[plant.qdot]
-    return x, s_dev, xc, beta, rate
-
-
-def _command(loop: ClosedLoop, speed, y):
-    """The command each device gets in state ``y`` (the law evaluated now)."""
-    x, s_dev, xc, beta, rate = _parts(loop, y)
-    measured = None
-    if loop.controller.reads_moment:
-        measured = loop.device.moment(beta, rate, s_dev, jnp.zeros_like(beta))
-    return loop.controller.command(loop.plant, speed, x, xc, measured)
-
-
-def _desired(loop: ClosedLoop, speed, y):
-    x, _, xc, beta, _ = _parts(loop, y)
-    if hasattr(loop.controller, "desired_moment"):
-        return loop.controller.desired_moment(loop.plant, speed, x, xc)
-    return jnp.zeros_like(beta)
-
-
 def _vector_field(t, y, args):
     loop, speed, A, held = args
-    x, s_dev, xc, beta, rate = _parts(loop, y)
-    command = held if loop.controller.sampled else _command(loop, speed, y)
-    u = loop.device.moment(beta, rate, s_dev, command)
-    dx = A @ x + loop.plant.inputs @ u
-    ds = loop.device.state_rate(beta, rate, s_dev, command)
-    dxc = loop.controller.state_rate(loop.plant, speed, x, xc, u)
-    return dx, ds, dxc
+    command = held if loop.controller.sampled else None
+    return loop.vector_field(t, y, speed, state_matrix=A, command=command)
 
 
 def run(
@@ -143,29 +114,29 @@ def run(
 
     ceiling = DIVERGED_ENERGY_RATIO * energy_of(y0)
 
-    def integrate(y, k):
+    def integrate(y, k, stopped):
+        # A stopped run integrates over an empty interval rather than through lax.cond: under
+        # vmap (a grid of speeds) a cond becomes a select that would run both branches, and a
+        # diverged member would keep the whole batch stepping through its stiff dynamics.
         sol = diffrax.diffeqsolve(
             term,
             solver,
             k * dt,
-            (k + 1) * dt,
+            jnp.where(stopped, k * dt, (k + 1) * dt),
             None,
             y,
-            args=(loop, speed, A, _command(loop, speed, y)),
+            args=(loop, speed, A, loop.moments(speed, y)[0]),
             stepsize_controller=controller,
             max_steps=max_steps,
             throw=False,
             saveat=diffrax.SaveAt(t1=True),
         )
-        y1 = jax.tree_util.tree_map(lambda v: v[-1], sol.ys)
+        y1 = jax.tree_util.tree_map(lambda a, v: jnp.where(stopped, a, v[-1]), y, sol.ys)
         return (
             y1,
-            sol.result != diffrax.RESULTS.successful,
-            sol.stats["num_accepted_steps"].astype(jnp.int32),
+            (sol.result != diffrax.RESULTS.successful) & ~stopped,
+            jnp.where(stopped, 0, sol.stats["num_accepted_steps"]).astype(jnp.int32),
         )
-
-    def hold(y, k):
-        return y, jnp.asarray(False), jnp.asarray(0, dtype=jnp.int32)
 
     def segment(carry, k):
         y, fail_at, diverged_at, steps = carry
@@ -173,7 +144,7 @@ def run(
         # stops (its state held), so that a growing flutter cannot drive the step size of
         # the stiff Bouc-Wen dynamics to zero and exhaust the step budget segment by segment.
         stopped = (fail_at > 0) | (diverged_at > 0)
-        y1, failed, n = jax.lax.cond(stopped, hold, integrate, y, k)
+        y1, failed, n = integrate(y, k, stopped)
         finite = jnp.all(jnp.isfinite(y1[0]))
         failed = failed | ~finite
         fail_at = jnp.where((fail_at == 0) & failed, 1 + k, fail_at).astype(jnp.int32)
@@ -189,9 +160,8 @@ def run(
     )
     ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
     t = jnp.arange(n_seg + 1) * dt
-    commands = jax.vmap(lambda y: _command(loop, speed, y))(ys)
-    moments = jax.vmap(lambda y, c: _applied(loop, y, c))(ys, commands)
-    desired = jax.vmap(lambda y: _desired(loop, speed, y))(ys)
+    commands, moments = jax.vmap(lambda y: loop.moments(speed, y))(ys)
+    desired = jax.vmap(lambda y: loop.controller.desired_moment(loop.plant, speed, y[0], y[2]))(ys)
     x = ys[0]
     plant = loop.plant
     energy = 0.5 * jnp.einsum("ti,ij,tj->t", x, W, x)
@@ -211,11 +181,6 @@ def run(
         failed_segment=fail_at,
         diverged_segment=diverged_at,
     )
-
-
-def _applied(loop: ClosedLoop, y, command):
-    _, s_dev, _, beta, rate = _parts(loop, y)
-    return loop.device.moment(beta, rate, s_dev, command)
 
 
 def growth_rate(history: History) -> Float[Array, ""]:

@@ -64,7 +64,7 @@ from ..devices.mr_damper import (
     z_rate,
 )
 from ..params import MRDamper
-from ..rules import Integer, Real, is_tracer, rule_of, unit_of
+from ..rules import Integer, Real, is_tracer, require_x64, rule_of, unit_of
 
 __all__ = ["DamperLoop", "damper_loop"]
 
@@ -122,8 +122,7 @@ class DamperLoop(eqx.Module):
         """Outside a transformation: FloatingPointError naming the failure, if any."""
         if bool(self.ok):
             return
-        text = str(self.result)
-        reason = text[text.find("<") + 1 : text.rfind(">")] if "<" in text else text
+        reason = diffrax.RESULTS[self.result]
         if self.result == diffrax.RESULTS.successful:
             reason = "the peak force or the energy is not finite"
         raise FloatingPointError(
@@ -286,14 +285,6 @@ def _loop_core(mr, M, f, v, z0, u0, rtol, atol, numerics: _Numerics) -> DamperLo
         result=sol.result,
         cycles=cycles,
     )
-
-
-def require_x64() -> None:
-    """Refuse float32: the loop's tolerances (1e-10) lie below its resolution."""
-    if not jax.config.jax_enable_x64:
-        raise RuntimeError(
-            "damper-loop needs float64: call jax.config.update('jax_enable_x64', True) first"
-        )
 
 
 def _check_mr(mr) -> None:
