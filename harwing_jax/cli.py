@@ -160,8 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "benchmark",
         help="time this code against the NumPy/SciPy baseline on the same matrices",
-        description="Ratios are the baseline's time over this code's (medians after a "
-        "warm-up, one process); every pair is checked to agree first.",
+        description="Ratios are the baseline's time over this code's (medians, one "
+        "process; this code's first, checked call is its warm-up). Every pair is checked "
+        "to agree first; rows ending in _strip_form run the baseline on the paper's larger "
+        "strip-lag matrices.",
     )
     p.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
