@@ -19,7 +19,7 @@ if "xla_cpu_multi_thread_eigen" not in _os.environ.get("XLA_FLAGS", ""):
     ).strip()
 
 from . import analysis as analysis
-from . import api as api
+from .services import api as api
 from . import config as config
 from . import control as control
 from . import design as design
@@ -32,17 +32,17 @@ from .analysis import FlutterStatus as FlutterStatus
 from .analysis import Sweep as Sweep
 from .analysis import critical_point as critical_point
 from .analysis import eigen_sweep as eigen_sweep
-from .api import FlutterReport as FlutterReport
-from .api import calibrate as calibrate
-from .api import flutter as flutter
-from .api import flutter_point as flutter_point
-from .api import flutter_speed_gradient as flutter_speed_gradient
-from .api import sweep as sweep
-from .api import system as system
+from .services.api import FlutterReport as FlutterReport
+from .services.api import calibrate as calibrate
+from .services.api import flutter as flutter
+from .services.api import flutter_point as flutter_point
+from .services.api import flutter_speed_gradient as flutter_speed_gradient
+from .services.api import sweep as sweep
+from .services.api import system as system
 from .config import load_config as load_config
 from .config import to_toml as to_toml
 from .config import validate as validate
-from .control import AbstractControl as AbstractControl
+from .control import AbstractScheme as AbstractScheme
 from .control import AbstractController as AbstractController
 from .control import ClosedLoop as ClosedLoop
 from .control import Passive as Passive

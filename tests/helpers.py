@@ -65,7 +65,7 @@ class Run:
 
 def harwing(*argv: str) -> Run:
     """``harwing ARGV`` in this process; argparse's SystemExit (--help, usage errors) included."""
-    from harwing_jax import cli
+    from harwing_jax.edges import cli
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

@@ -16,8 +16,9 @@ import pytest
 import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 
-from harwing_jax import api, params, presets
-from harwing_jax.control import closed_loop, control_named
+from harwing_jax import params, presets
+from harwing_jax.services import api
+from harwing_jax.control import build_loop, scheme_named
 from harwing_jax.model import aeroelastic
 from harwing_jax.model.structure import mode_shapes, structural_model
 
@@ -25,7 +26,7 @@ from helpers import as_arrays, assemble_jit, with_dampers, with_model, with_wing
 
 PI = np.pi
 
-_closed_loop = eqx.filter_jit(closed_loop)
+_closed_loop = eqx.filter_jit(build_loop)
 _parts = eqx.filter_jit(
     lambda p: (
         structural_model(p.wing, p.model),
@@ -45,7 +46,7 @@ def parts(cfg):
 
 
 def make_system(cfg, mode):
-    return _closed_loop(as_arrays(cfg.parameters), control_named(mode))
+    return _closed_loop(as_arrays(cfg.parameters), scheme_named(mode))
 
 
 @eqx.filter_jit

@@ -11,15 +11,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from harwing_jax import api, batch, cli, config, presets, timedomain
+from harwing_jax import config, presets
+from harwing_jax.edges import cli
+from harwing_jax.services import api, batch, timedomain
 from harwing_jax.config import validation as validate_module
 from harwing_jax.control import (
     AbstractController,
     ClosedLoop,
     NoControl,
     StaticGain,
-    closed_loop,
-    control_named,
+    build_loop,
+    scheme_named,
 )
 from harwing_jax.devices import AbstractHingeDevice, NoDevice, ViscousDamper
 from harwing_jax.model import assemble, mode_shapes
@@ -135,21 +137,21 @@ def test_algebraic_loop_and_nonlinear_devices_are_refused(flexible):
 
 
 def test_schemes_are_objects_made_from_names_at_the_edge():
-    assert control_named("passive") == control_named(control_named("passive"))
+    assert scheme_named("passive") == scheme_named(scheme_named("passive"))
     assert set(cli.build_parser()._subparsers._group_actions[0].choices)  # parser builds
-    from harwing_jax.control import CONTROL_NAMES
+    from harwing_jax.control import SCHEME_NAMES
 
-    for name in CONTROL_NAMES:  # every interface name is a scheme object with that name
-        assert control_named(name).name == name
+    for name in SCHEME_NAMES:  # every interface name is a scheme object with that name
+        assert scheme_named(name).name == name
     with pytest.raises(ValueError, match="unknown scheme"):
-        control_named(3)
+        scheme_named(3)
     goland = presets.goland()
     with pytest.raises(ValueError, match=r"^model\.n_aileron = 0 is invalid"):
         api.flutter(goland, "passive")
     no_dampers = with_dampers(presets.hu_zhou_2007(), [], [])
     with pytest.raises(ValueError, match=r"^dampers\.positions is empty"):
         api.flutter(no_dampers, "passive")
-    loop = closed_loop(as_arrays(presets.hu_zhou_2007().parameters), control_named("passive"))
+    loop = build_loop(as_arrays(presets.hu_zhou_2007().parameters), scheme_named("passive"))
     assert isinstance(loop.device, ViscousDamper) and isinstance(loop.controller, NoControl)
 
 

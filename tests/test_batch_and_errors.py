@@ -10,9 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from harwing_jax import api, cli, presets
-from harwing_jax.batch import flutter_batch, vary, with_value
-from harwing_jax.io import Staged
+from harwing_jax import presets
+from harwing_jax.edges import cli
+from harwing_jax.services import api
+from harwing_jax.services.batch import flutter_batch, vary, with_value
+from harwing_jax.edges.io import Staged
 from harwing_jax.model import assemble
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok

@@ -1,6 +1,6 @@
 """End-to-end tests of the ``harwing`` command (SPEC 10).
 
-Most tests call :func:`harwing_jax.cli.main` in-process, so the JAX compile cache is shared
+Most tests call :func:`harwing_jax.edges.cli.main` in-process, so the JAX compile cache is shared
 between them; runs that several tests read are module-scoped fixtures. A few real subprocess
 runs check what only a fresh process can show: stdout of ``--json`` is one JSON object and
 nothing else, and an invalid input gives exit code 2 with one stderr line and no traceback.
@@ -17,7 +17,8 @@ import sys
 import numpy as np
 import pytest
 
-from harwing_jax import api, presets
+from harwing_jax import presets
+from harwing_jax.services import api
 from harwing_jax.config import flat_float_keys, get_value, load_config, to_toml
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok
@@ -521,7 +522,7 @@ def test_second_config_is_invalid(tmp_path):
 
 
 def test_reproduce_without_json_prints_the_table(reproduce_run, tmp_path):
-    from harwing_jax.reproduce import summary_text
+    from harwing_jax.edges.reproduce import summary_text
 
     _, r = reproduce_run
     text = summary_text(r)

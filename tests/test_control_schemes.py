@@ -14,8 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from harwing_jax import presets, timedomain
-from harwing_jax.control import closed_loop, control_named
+from harwing_jax import presets
+from harwing_jax.services import timedomain
+from harwing_jax.control import build_loop, scheme_named
 from harwing_jax.control.lqg import fit_viscous, lqr_gain
 from harwing_jax.control.semi_active import Clipped
 from harwing_jax.model import assemble
@@ -45,7 +46,7 @@ def _run(loop, speed, x0, duration, sample_rate, rtol, atol):
 
 
 def _loop(name, cfg=CFG):
-    return closed_loop(cfg.parameters, control_named(name), "modal")
+    return build_loop(cfg.parameters, scheme_named(name), "modal")
 
 
 @pytest.mark.parametrize(
@@ -128,7 +129,7 @@ def test_smoothed_energy_gradient_through_diffrax():
     def metric(lever):
         dampers = dataclasses.replace(CFG.parameters.dampers, lever_arm=lever)
         params = dataclasses.replace(CFG.parameters, dampers=dampers)
-        loop = replace_controller(closed_loop(params, scheme, "modal"), jnp.asarray(15.5))
+        loop = replace_controller(build_loop(params, scheme, "modal"), jnp.asarray(15.5))
         h = run(
             loop, jnp.asarray(15.5), x0, duration=1.0, sample_rate=200.0, rtol=1e-12, atol=1e-14
         )

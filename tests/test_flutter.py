@@ -14,8 +14,8 @@ import pytest
 
 from harwing_jax import params, presets
 from harwing_jax.analysis import FlutterStatus, critical_point
-from harwing_jax.api import calibrate, flutter, flutter_point, flutter_speed_gradient, sweep
-from harwing_jax.control import closed_loop, control_named
+from harwing_jax.services.api import calibrate, flutter, flutter_point, flutter_speed_gradient, sweep
+from harwing_jax.control import build_loop, scheme_named
 from harwing_jax.model.aerodynamics import JONES_POLES, JONES_WEIGHTS
 
 from helpers import as_arrays, with_model, with_wing
@@ -163,7 +163,7 @@ def test_sharded_sweep_matches_single_device():
     code = (
         "import jax; jax.config.update('jax_enable_x64', True);"
         "import numpy as np; from harwing_jax import presets;"
-        "from harwing_jax.api import sweep;"
+        "from harwing_jax.services.api import sweep;"
         "s = np.linspace(5, 20, 33); c = presets.hu_zhou_2007();"
         "a = np.asarray(sweep(c, s).eigenvalues);"
         "b = np.asarray(sweep(c, s, devices=2).eigenvalues);"
@@ -190,7 +190,7 @@ FLEX = with_wing(with_model(presets.hu_zhou_2007(), n_aileron=2), hinge_stiffnes
 def speed_fn():
     @eqx.filter_jit
     def speed(cfg, control, lo, hi):
-        system = closed_loop(cfg.parameters, control_named(control))
+        system = build_loop(cfg.parameters, scheme_named(control))
         return critical_point(system, lo, hi, cfg.flutter.n_speeds).flutter_speed
 
     return speed
@@ -371,4 +371,4 @@ def test_near_vacuum_a_marginal_mode_is_never_a_crossing():
 
 @eqx.filter_jit
 def _state_matrix(parameters, U):
-    return closed_loop(parameters, control_named("none"), "modal").state_matrix(U)
+    return build_loop(parameters, scheme_named("none"), "modal").state_matrix(U)

@@ -18,7 +18,8 @@ import pytest
 import scipy.linalg as sl
 from scipy.optimize import brentq, linear_sum_assignment
 
-from harwing_jax import api, presets
+from harwing_jax import presets
+from harwing_jax.services import api
 from harwing_jax.control import (
     LQG,
     Active,
@@ -26,7 +27,7 @@ from harwing_jax.control import (
     FixedLQG,
     NoControl,
     StaticGain,
-    control_named,
+    scheme_named,
     design_lqg,
     fit_viscous,
     kalman_gain,
@@ -270,7 +271,7 @@ def test_passive_and_active_flutter_speeds_against_scipy(cfg, plant):
 
     ref_active = _flutter_speed(lambda U: max_real(closed(U)), coarse)
 
-    assert control_named("active") == Active()
+    assert scheme_named("active") == Active()
     assert Active().extra_states(cfg.parameters, "modal") == 16
     assert api._states(cfg, Active()) == 96
     none, passive = api.flutter(cfg), api.flutter(cfg, "passive")

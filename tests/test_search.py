@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from harwing_jax import params, presets
 from harwing_jax.analysis import FlutterStatus, critical_point
-from harwing_jax.api import flutter, flutter_point
+from harwing_jax.services.api import flutter, flutter_point
 
 from helpers import with_model, with_wing
 

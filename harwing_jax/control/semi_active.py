@@ -13,10 +13,10 @@ import jax.numpy as jnp
 
 from ..devices.mr_damper import MRHingeDamper
 from ..model import plant_states
-from .closed_loop import ClosedLoop
-from .laws import AbstractControl
+from .loop import ClosedLoop
+from .schemes import AbstractScheme
 from .lqg import LQG
-from .voltage_laws import ClippedOptimal, ConstantVoltage
+from .voltage_controllers import ClippedOptimal, ConstantVoltage
 
 __all__ = ["Clipped", "MROff", "MROn"]
 
@@ -27,7 +27,7 @@ def _dampers(parameters) -> MRHingeDamper:
     )
 
 
-class Clipped(AbstractControl):
+class Clipped(AbstractScheme):
     """MR dampers switched by Dyke's clipped-optimal law around the LQG design of
     ``parameters.control``; ``width`` (N m)^2 smooths the switch for gradients."""
 
@@ -49,7 +49,7 @@ class Clipped(AbstractControl):
         return ClosedLoop(plant=plant, device=_dampers(parameters), controller=law)
 
 
-class MROff(AbstractControl):
+class MROff(AbstractScheme):
     """MR dampers at 0 V: the hysteretic damper with its field off."""
 
     name: ClassVar[str] = "mr-off"
@@ -62,7 +62,7 @@ class MROff(AbstractControl):
         )
 
 
-class MROn(AbstractControl):
+class MROn(AbstractScheme):
     """MR dampers held at v_max."""
 
     name: ClassVar[str] = "mr-on"

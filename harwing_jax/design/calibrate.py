@@ -13,7 +13,7 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from ..analysis import critical_point
-from ..control import AbstractControl, closed_loop
+from ..control import AbstractScheme, build_loop
 from ..model import compact_lag
 from ..params import Parameters, scale_stiffness
 
@@ -22,7 +22,7 @@ __all__ = ["calibrate_stiffness"]
 
 def calibrate_stiffness(
     parameters: Parameters,
-    control: AbstractControl,
+    control: AbstractScheme,
     target_speed: Float[Array, ""],
     factor_guess: Float[Array, ""],
     speed_min: Float[Array, ""],
@@ -35,7 +35,7 @@ def calibrate_stiffness(
 
     def residual(log_f, _):
         s = jnp.exp(0.5 * log_f)
-        system = closed_loop(
+        system = build_loop(
             scale_stiffness(parameters, s**2), control, compact_lag(parameters.model)
         )
         cp = critical_point(system, speed_min * s, speed_max * s, n_speeds)

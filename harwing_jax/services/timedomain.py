@@ -19,11 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .api import _arrays, _closed_loop, _prepare, flutter
-from .config import check_speed_range
-from .control.closed_loop import ClosedLoop
-from .params import Config
-from .rules import Real, float_vector
-from .simulate import History, growth_rate, replace_controller, run
+from ..config import check_speed_range
+from ..control.loop import ClosedLoop
+from ..params import Config
+from ..rules import Real, float_vector
+from ..simulate import History, growth_rate, replace_controller, run
 
 __all__ = [
     "SemiActiveFlutter",

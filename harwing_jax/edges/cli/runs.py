@@ -38,7 +38,7 @@ def add_parsers(sub, common, control_names) -> None:
 
 def flutter_nonlinear(args, cfg, design: dict, write, progress) -> dict:
     """``flutter --control clipped|mr-off|mr-on``: growth rates on a grid, then bisection."""
-    from .timedomain import semi_active_flutter
+    from ...services.timedomain import semi_active_flutter
 
     if args.gradient:
         raise ValueError(
@@ -74,14 +74,14 @@ def flutter_nonlinear(args, cfg, design: dict, write, progress) -> dict:
 
 
 def cmd_simulate(args, load, write, progress) -> dict:
-    from .timedomain import simulate
+    from ...services.timedomain import simulate
 
     cfg = load(args)
     rep = simulate(cfg, args.speed, args.control, duration=args.duration)
     progress(f"{rep.control} at {rep.speed_m_s} m/s: {rep.solver_steps} solver steps")
     result = {"preset": cfg.name, **rep.to_dict()}
     if args.out:
-        from .plots_time import save_time_figures
+        from ..plots_time import save_time_figures
 
         base = None
         if args.control != "none":
@@ -112,8 +112,8 @@ def cmd_simulate(args, load, write, progress) -> dict:
 
 
 def cmd_damper_loop(args, load, write) -> dict:
-    from .plots import save_damper_loop_figure
-    from .simulate import damper_loop
+    from ..plots import save_damper_loop_figure
+    from ...simulate import damper_loop
 
     cfg = load(args)
     run = damper_loop(cfg.mr, args.amplitude, args.frequency, args.voltage, args.cycles)

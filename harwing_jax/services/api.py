@@ -1,7 +1,7 @@
 """The configuration-level API: validate once in Python, then one jitted core per command.
 
 Each function takes a :class:`~harwing_jax.params.Config` and a control scheme (an
-:class:`~harwing_jax.control.AbstractControl`, or its interface name), checks both once,
+:class:`~harwing_jax.control.AbstractScheme`, or its interface name), checks both once,
 resolves the search (the preset's range unless overridden, and its grid), checks that the
 work fits in memory, builds the closed loop and hands it to :mod:`harwing_jax.analysis`,
 which knows only linear systems. Errors name configuration keys (``flutter.speed_min``) or
@@ -22,17 +22,17 @@ import numpy as np
 import optimistix as optx
 
 from . import aot
-from .analysis import CriticalPoint, FlutterStatus, Sweep, critical_point, track_modes
-from .analysis.flutter import DIVERGENCE_MESSAGES
-from .analysis.sweep import eigenvalues_over
-from .config import check_speed_range, validate
-from .control import AbstractControl, ClosedLoop, closed_loop, control_named
-from .design import calibrate_stiffness
-from .model import compact_lag, plant_states
-from .model.aerodynamics import JONES_POLES
-from .params import Config, Parameters, scale_stiffness
+from ..analysis import CriticalPoint, FlutterStatus, Sweep, critical_point, track_modes
+from ..analysis.flutter import DIVERGENCE_MESSAGES
+from ..analysis.sweep import eigenvalues_over
+from ..config import check_speed_range, validate
+from ..control import AbstractScheme, ClosedLoop, build_loop, scheme_named
+from ..design import calibrate_stiffness
+from ..model import compact_lag, plant_states
+from ..model.aerodynamics import JONES_POLES
+from ..params import Config, Parameters, scale_stiffness
 from .resources import check_memory, grid_size, sweep_chunk
-from .rules import Real, float_vector, is_tracer
+from ..rules import Real, float_vector, is_tracer
 
 __all__ = [
     "Calibration",
@@ -113,10 +113,10 @@ def _arrays(parameters: Parameters) -> Parameters:
     )
 
 
-def _prepare(cfg: Config, control, *, linear: bool = True) -> AbstractControl:
+def _prepare(cfg: Config, control, *, linear: bool = True) -> AbstractScheme:
     """Validate ``cfg`` and resolve ``control``; ``linear``: the caller needs a state matrix."""
     validate(cfg)
-    control = control_named(control)
+    control = scheme_named(control)
     if linear and not control.linear:
         raise ValueError(
             f"control: {control.name!r} is nonlinear and has no state matrix; its flutter "
@@ -134,7 +134,7 @@ def search(cfg: Config, speed_min=None, speed_max=None) -> Search:
     return Search(lo, hi, grid_size(cfg.flutter.n_speeds, lo, hi))
 
 
-def _states(cfg: Config, control: AbstractControl, lag: str = "strips") -> int:
+def _states(cfg: Config, control: AbstractScheme, lag: str = "strips") -> int:
     return plant_states(cfg.model, lag) + control.extra_states(cfg.parameters, lag)
 
 
@@ -147,7 +147,7 @@ def _analyse_impl(parameters, control, lo, hi, n_speeds: int, gradient: bool):
     lag = compact_lag(parameters.model)
 
     def speed(p):
-        cp = critical_point(closed_loop(p, control, lag), lo, hi, n_speeds)
+        cp = critical_point(build_loop(p, control, lag), lo, hi, n_speeds)
         return cp.flutter_speed, cp
 
     if not gradient:
@@ -187,7 +187,7 @@ def system(cfg: Config, control="none") -> ClosedLoop:
     return _closed_loop(_arrays(cfg.parameters), control)
 
 
-_closed_loop = eqx.filter_jit(closed_loop)
+_closed_loop = eqx.filter_jit(build_loop)
 
 
 def flutter_point(cfg: Config, control="none", *, speed_min=None, speed_max=None):
@@ -277,7 +277,7 @@ def calibrate(cfg: Config, target_speed: float, control="none") -> Calibration:
             "factors lie in (1e-30, 1e30)"
         )
     guess = ratio**2
-    control = control_named(control)
+    control = scheme_named(control)
     s = search(cfg)
     F, result, steps = _calibrate(
         _arrays(cfg.parameters),
@@ -381,7 +381,7 @@ def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
     )
 
 
-def _silent_poles(cfg: Config, control: AbstractControl, speeds: np.ndarray) -> np.ndarray:
+def _silent_poles(cfg: Config, control: AbstractScheme, speeds: np.ndarray) -> np.ndarray:
     """The eigenvalues of the paper's As(U) that the modal lag states leave out: Na - n_dof
     copies of each Jones pole -U p_k / b, exactly (no load or motion excites them), once
     more for each copy of the plant a controller carries (an LQG estimator)."""

@@ -29,11 +29,11 @@ import time
 import numpy as np
 
 from . import api, baseline_numpy, presets
-from .batch import vary, with_value
+from ..services.batch import vary, with_value
 from .benchmark_time import _median, _timed, batched_time, closed_loop_run
-from .config import flat_float_keys, get_value, validate
-from .control import control_named
-from .model import compact_lag
+from ..config import flat_float_keys, get_value, validate
+from ..control import scheme_named
+from ..model import compact_lag
 
 __all__ = ["run"]
 
@@ -61,7 +61,7 @@ def _matrices(cfg, lag: str | None = None) -> np.ndarray:
     unless ``lag`` names one. ValueError where ``cfg`` is invalid."""
     validate(cfg)
     lag = compact_lag(cfg.model) if lag is None else lag
-    loop = api._closed_loop(api._arrays(cfg.parameters), control_named("none"), lag)
+    loop = api._closed_loop(api._arrays(cfg.parameters), scheme_named("none"), lag)
     return np.asarray(loop.plant.polynomial)
 
 
@@ -254,7 +254,7 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     progress(f"memory of --vary over {n_values} values")
     vary_gib = _vary_memory(n_values)
     progress("closed loop: an 8 s clipped-optimal run against solve_ivp")
-    times["closed_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
+    times["build_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
     n_time = 16 if quick else 64
     progress(f"{n_time} speeds: one vmapped call against {n_time} calls")
     times["batched_time"] = dict(zip(("baseline", "harwing"), batched_time(n_time, 2.0)))

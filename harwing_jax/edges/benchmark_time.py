@@ -16,9 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import baseline_numpy, presets
-from .control import closed_loop, control_named
-from .simulate import replace_controller
-from .timedomain import _rates, _simulate, initial_state
+from ..control import build_loop, scheme_named
+from ..simulate import replace_controller
+from ..services.timedomain import _rates, _simulate, initial_state
 
 __all__ = ["batched_time", "closed_loop_run"]
 
@@ -50,7 +50,7 @@ def _timed(fn, repeats: int = 1):
 
 def _setup():
     cfg = presets.hu_zhou_2007()
-    loop = closed_loop(cfg.parameters, control_named("clipped"), "modal")
+    loop = build_loop(cfg.parameters, scheme_named("clipped"), "modal")
     x0 = initial_state(cfg, loop)
     return cfg, loop, x0
 

@@ -16,12 +16,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from . import presets
-from .api import FlutterReport, calibrate, flutter, sweep
-from .config import to_toml
-from .control import NONLINEAR_NAMES
+from .. import presets
+from ..services.api import FlutterReport, calibrate, flutter, sweep
+from ..config import to_toml
+from ..control import NONLINEAR_NAMES
 from .io import write_run, write_text
-from .params import Config
+from ..params import Config
 
 __all__ = ["PAPER", "reproduce", "summary_text"]
 
@@ -168,7 +168,7 @@ def _stage_benchmarks() -> tuple[dict, list[Row]]:
 def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, list[Row]]:
     """Flutter speeds with control (SPEC 8): linear schemes from closed-loop eigenvalues,
     the MR schemes from the growth rate of runs; ``main`` is the uncontrolled report."""
-    from .timedomain import semi_active_flutter
+    from ..services.timedomain import semi_active_flutter
 
     u0 = main.flutter_speed_m_s
     passive = flutter(cfg, "passive")
@@ -227,7 +227,7 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
 def _stage_time_figures(cfg: Config, out: pathlib.Path):
     """Figs. 4 and 6-10: tip histories at 12.5 and 15.5 m/s, uncontrolled beneath."""
     from .plots_time import save_time_figures
-    from .timedomain import simulate
+    from ..services.timedomain import simulate
 
     figs = []
     for speed in (12.5, 15.5):

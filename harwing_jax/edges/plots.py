@@ -26,7 +26,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
-from .analysis.criteria import is_oscillatory as _oscillatory
+from ..analysis.criteria import is_oscillatory as _oscillatory
 from .io import write_figure
 
 __all__ = [

@@ -22,14 +22,14 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
-from .analysis import FlutterStatus
+from ..analysis import FlutterStatus
 from .api import _analyse_impl, _prepare, _states, search
-from .config import parse_name, validate
-from .config.schema import flat_float_keys
-from .model import compact_lag
-from .params import Config
+from ..config import parse_name, validate
+from ..config.schema import flat_float_keys
+from ..model import compact_lag
+from ..params import Config
 from .resources import check_memory
-from .rules import Real, Reals, float_vector
+from ..rules import Real, Reals, float_vector
 
 __all__ = ["BatchReport", "flutter_batch", "vary", "with_value"]
 

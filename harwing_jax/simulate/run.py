@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from ..control.closed_loop import ClosedLoop
+from ..control.loop import ClosedLoop
 
 __all__ = [
     "DIVERGED_ENERGY_RATIO",

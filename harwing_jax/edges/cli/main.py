@@ -18,9 +18,9 @@ import time
 
 import numpy as np
 
-from . import cli_time
-from .cli_ranges import sweep_speeds as _sweep_speeds
-from .cli_ranges import vary_values as _vary_values
+from . import runs as cli_time
+from .ranges import sweep_speeds as _sweep_speeds
+from .ranges import vary_values as _vary_values
 
 EXIT_INVALID = 2
 EXIT_NUMERICAL = 3
@@ -101,7 +101,7 @@ def _range(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .control import CONTROL_NAMES
+    from ...control import SCHEME_NAMES
 
     parser = _Parser(
         prog="harwing",
@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--control",
         default="none",
-        choices=CONTROL_NAMES,
+        choices=SCHEME_NAMES,
         help="none; passive (viscous, dampers.viscous_size) and active (LQG, ideal "
         "actuators) from closed-loop eigenvalues; clipped, mr-off, mr-on (MR dampers) "
         "from the growth rate of time-domain runs, bisected to 0.05 m/s",
@@ -142,9 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="speed grid in m/s (default: the preset's search range, 300 points)",
     )
     p.add_argument("--devices", type=int, default=1, help="shard the sweep over N devices")
-    p.add_argument("--control", default="none", choices=CONTROL_NAMES)
+    p.add_argument("--control", default="none", choices=SCHEME_NAMES)
 
-    cli_time.add_parsers(sub, _common, CONTROL_NAMES)
+    cli_time.add_parsers(sub, _common, SCHEME_NAMES)
 
     p = sub.add_parser(
         "calibrate",
@@ -183,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _load(args):
     """The validated Config of the command line; --speed-min/--speed-max become
     flutter.speed_min/speed_max, so config.toml records the range that ran."""
-    from .config import load_config
+    from ...config import load_config
 
     sets = list(args.sets)
     for flag, key in (("speed_min", "flutter.speed_min"), ("speed_max", "flutter.speed_max")):
@@ -205,22 +205,22 @@ def _design(cfg) -> dict:
 
 
 def _write(out, cfg, result, **arrays) -> None:
-    from .config import to_toml
-    from .io import write_run
+    from ...config import to_toml
+    from ..io import write_run
 
     write_run(out, result, to_toml(cfg), **arrays)
 
 
 def cmd_vary(args, cfg) -> dict:
-    from .batch import vary
+    from ...services.batch import vary
 
     key, values = _vary_values(args)
     rep = vary(cfg, key, values, args.control, gradient=args.gradient)
     _progress(f"{len(values)} values of {key}: {sum(rep.found)} with a flutter point")
     result = {"preset": cfg.name, "key": key, "values": values.tolist(), **rep.to_dict()}
     if args.out:
-        from .config import parse_name
-        from .plots import save_vary_figure
+        from ...config import parse_name
+        from ..plots import save_vary_figure
 
         speeds = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
         unit = parse_name(key)[0].unit
@@ -232,9 +232,9 @@ def cmd_vary(args, cfg) -> dict:
 
 
 def cmd_flutter(args) -> dict:
-    from .api import flutter, flutter_with_gradient
-    from .config import flat_float_keys, get_value
-    from .control import NONLINEAR_NAMES
+    from ...services.api import flutter, flutter_with_gradient
+    from ...config import flat_float_keys, get_value
+    from ...control import NONLINEAR_NAMES
 
     cfg = _load(args)
     if args.vary:
@@ -258,8 +258,8 @@ def cmd_flutter(args) -> dict:
 
 
 def cmd_sweep(args) -> dict:
-    from .api import flutter, sweep
-    from .plots import save_sweep_figures
+    from ...services.api import flutter, sweep
+    from ..plots import save_sweep_figures
 
     cfg = _load(args)
     lo, hi, n = _sweep_speeds(args, cfg)
@@ -310,8 +310,8 @@ def cmd_simulate(args) -> dict:
 
 
 def cmd_calibrate(args) -> dict:
-    from .api import calibrate
-    from .presets import CALIBRATED_STIFFNESS_FACTOR
+    from ...services.api import calibrate
+    from ...presets import CALIBRATED_STIFFNESS_FACTOR
 
     cfg = _load(args)
     cal = calibrate(cfg, args.target_flutter_speed)
@@ -333,13 +333,13 @@ def cmd_calibrate(args) -> dict:
 
 
 def cmd_reproduce(args) -> dict:
-    from .reproduce import reproduce
+    from ..reproduce import reproduce
 
     return reproduce(_load(args), args.out, progress=_progress)
 
 
 def cmd_benchmark(args) -> dict:
-    from .benchmark import run
+    from ..benchmark import run
 
     return run(quick=args.quick, progress=_progress)
 
@@ -358,7 +358,7 @@ COMMANDS = {
 def _human(command: str, result: dict) -> str:
     """A result for a person: the reproduction table, or one ``key: value`` per line."""
     if command == "reproduce":
-        from .reproduce import summary_text
+        from ..reproduce import summary_text
 
         return summary_text(result)
     lines = []
@@ -388,7 +388,7 @@ def _run(args) -> dict:
     temporary sibling that replaces nothing until the command has succeeded."""
     if not getattr(args, "out", None):
         return COMMANDS[args.command](args)
-    from .io import Staged
+    from ..io import Staged
 
     final = args.out
     with Staged(final) as tmp:
@@ -404,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import jax
 
-    from .resources import enable_compilation_cache
+    from ...services.resources import enable_compilation_cache
 
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()
@@ -427,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     except ArithmeticError as e:  # FloatingPointError included
         print(f"harwing {args.command}: numerical failure: {e}", file=sys.stderr)
         return EXIT_NUMERICAL
-    from .io import jsonable
+    from ..io import jsonable
 
     if getattr(args, "out", None):
         _progress(f"wrote {args.out}")

@@ -1,0 +1,1 @@
+"""The edges: the ``harwing`` command, ``reproduce``, figures, writers and the benchmark."""
