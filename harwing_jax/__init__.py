@@ -19,7 +19,6 @@ if "xla_cpu_multi_thread_eigen" not in _os.environ.get("XLA_FLAGS", ""):
     ).strip()
 
 from . import analysis as analysis
-from .services import api as api
 from . import config as config
 from . import control as control
 from . import design as design
@@ -27,26 +26,22 @@ from . import devices as devices
 from . import model as model
 from . import params as params
 from . import presets as presets
+from . import programs as programs
+from . import services as services
+from . import status as status
 from .analysis import CriticalPoint as CriticalPoint
-from .analysis import FlutterStatus as FlutterStatus
 from .analysis import Sweep as Sweep
 from .analysis import critical_point as critical_point
 from .analysis import eigen_sweep as eigen_sweep
-from .services.api import FlutterReport as FlutterReport
-from .services.api import calibrate as calibrate
-from .services.api import flutter as flutter
-from .services.api import flutter_point as flutter_point
-from .services.api import flutter_speed_gradient as flutter_speed_gradient
-from .services.api import sweep as sweep
-from .services.api import system as system
 from .config import load_config as load_config
 from .config import to_toml as to_toml
 from .config import validate as validate
-from .control import AbstractScheme as AbstractScheme
 from .control import AbstractController as AbstractController
+from .control import AbstractScheme as AbstractScheme
 from .control import ClosedLoop as ClosedLoop
 from .control import Passive as Passive
 from .control import Uncontrolled as Uncontrolled
+from .control import scheme_named as scheme_named
 from .devices import AbstractHingeDevice as AbstractHingeDevice
 from .devices import ViscousDamper as ViscousDamper
 from .model import Plant as Plant
@@ -54,5 +49,13 @@ from .model import assemble as assemble
 from .params import Config as Config
 from .params import Parameters as Parameters
 from .presets import preset as preset
+from .services.api import FlutterReport as FlutterReport
+from .services.api import flutter as flutter
+from .services.api import flutter_point as flutter_point
+from .services.api import flutter_speed_gradient as flutter_speed_gradient
+from .services.api import system as system
+from .services.calibration import calibrate as calibrate
+from .services.sweep import sweep as sweep
+from .status import Status as Status
 
 __version__ = "0.2.0"

@@ -16,9 +16,9 @@ variables that an optimiser moves (damper stations, viscous sizes, lever arm) ar
 of their own, :class:`Dampers`.
 
 Units are SI throughout; the only place where the paper's cm-based MR damper units are
-converted is :func:`mr_from_paper_units`. Conventions (SPEC 1): plunge h positive down, pitch
-alpha positive nose-up, aileron beta positive trailing edge down; ``a`` and ``c`` are the
-elastic axis and hinge line in semichords aft of mid-chord.
+converted is :func:`mr_from_paper_units`. Conventions (docs/conventions.md §1): plunge h
+positive down, pitch alpha positive nose-up, aileron beta positive trailing edge down; ``a``
+and ``c`` are the elastic axis and hinge line in semichords aft of mid-chord.
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ class Dampers(eqx.Module):
 
 
 class MRDamper(eqx.Module):
-    """Modified Bouc-Wen MR damper with its first-order voltage filter (SPEC 6), SI units.
+    """Modified Bouc-Wen MR damper with its first-order voltage filter (Eq. 22), SI units.
 
     f = c0(u) xdot + alpha(u) z,  zdot = -gamma |xdot| z |z|^(n-1) - beta xdot |z|^n + A xdot,
     alpha = alpha_a + alpha_b u,  c0 = c0a + c0b u,  udot = -eta (u - v),  0 <= v <= v_max.
@@ -159,7 +159,7 @@ class MRDamper(eqx.Module):
     eta: float = leaf("1/s", _POSITIVE)
     """Voltage-filter rate, 1/s."""
     v_max: float = leaf("V", _POSITIVE, toml="dampers.v_max")
-    """Largest command voltage, V (TOML key ``dampers.v_max``, SPEC 10)."""
+    """Largest command voltage, V (TOML key ``dampers.v_max``, docs/conventions.md §9)."""
 
 
 def mr_from_paper_units(
@@ -201,7 +201,7 @@ def _optional_speed(value):
 
 
 class Control(eqx.Module):
-    """Weights and noise of the LQR/LQG design (SPEC 7)."""
+    """Weights and noise of the LQR/LQG design (docs/conventions.md §7)."""
 
     design_speed: float = eqx.field(
         converter=_optional_speed,

@@ -1,7 +1,7 @@
 """The named configurations: the paper's wing (literal and calibrated) and two benchmarks.
 
 A preset is a function returning a fresh :class:`~harwing_jax.params.Config`; each carries a
-flutter search range suited to it (SPEC 8).
+flutter search range suited to it (docs/conventions.md §5).
 """
 
 from __future__ import annotations
@@ -48,10 +48,11 @@ CALIBRATED_STIFFNESS_FACTOR = 2017.7982304010
 EQ26_VISCOUS_SIZE = 4.1741919459
 
 LEVER_ARM = 0.2
-"""r_D, m. SPEC 6 suggests 1 m. There the 0 V Bouc-Wen friction (alpha_a z_u r_D = 3.87 N m)
-alone holds the aileron at the paper's 10 degree initial deflection (at 16 m/s its rate over
-the last half of the run stays below 1e-5 rad/s): clipped-optimal and Vmax then decay at every
-speed up to 31 m/s, so the 'growth >= 0' criterion measures friction locking. At 0.2 m (0.77
+"""r_D, m (docs/conventions.md §6). The paper gives none. At 1 m (damper force in N equal to
+hinge moment in N m) the 0 V Bouc-Wen friction (alpha_a z_u r_D = 3.87 N m) alone holds the
+aileron at the paper's 10 degree initial deflection (at 16 m/s its rate over the last half of
+the run stays below 1e-5 rad/s): clipped-optimal and Vmax then decay at every speed up to
+31 m/s, so the 'growth >= 0' criterion measures friction locking. At 0.2 m (0.77
 N m at 0 V) the 0 V damper no longer holds the 10 degree aileron (mr-off flutters at 14.97
 m/s) and every MR scheme has a flutter speed to compare; the README's sensitivity table gives
 0.05 to 1 m."""
@@ -101,7 +102,7 @@ def _config(name, wing, density, model, dampers, speeds) -> Config:
 
 
 def hu_zhou_2007_literal() -> Config:
-    """Table 1 of Hu & Zhou (2007) read literally, sea-level air (SPEC 5)."""
+    """Table 1 of Hu & Zhou (2007) read literally, sea-level air (docs/conventions.md §5)."""
     semispan = 4.0
     wing = Wing(
         semichord=0.5,
@@ -143,7 +144,7 @@ def hu_zhou_2007() -> Config:
 
 
 def goland() -> Config:
-    """The Goland (1945) cantilever wing, no control surface (SPEC 5)."""
+    """The Goland (1945) cantilever wing, no control surface (docs/conventions.md §5)."""
     chord = 1.8288
     b = chord / 2.0
     mass = 35.71

@@ -8,8 +8,8 @@ validate` all read that one rule, so a range is written once, next to the field 
 
 A rule checks one value and returns it in the form the Module stores (a Python float, an int,
 a bool, a float64 vector), or raises a one-line ``ValueError`` that starts with the key name.
-Values that are JAX tracers pass unchecked: under a transformation there is no value to check,
-and the entry points have checked the concrete inputs before tracing.
+Rules read concrete values on the host: the entry points check their inputs before anything
+is traced, and the programs under a transformation are validation-free.
 """
 
 from __future__ import annotations
@@ -34,20 +34,21 @@ __all__ = [
     "unit_of",
     "describe",
     "float_vector",
-    "is_tracer",
+    "is_host_value",
     "require_x64",
 ]
 
 
-def is_tracer(value: Any) -> bool:
-    import jax
-
-    return isinstance(value, jax.core.Tracer)
+def is_host_value(value: Any) -> bool:
+    """A value given on the host: a Python number, a NumPy array or scalar, or a list or tuple
+    of them. Checks of a user's inputs read these; a JAX array comes from (or goes to) a
+    program, which is validation-free, and is left to it."""
+    return isinstance(value, numbers.Number | np.ndarray | np.generic | list | tuple)
 
 
 def require_x64() -> None:
     """Refuse to run in float32: flutter eigenvalues, Riccati solves and the MR damper's
-    tolerances need float64 (SPEC 1).
+    tolerances need float64 (docs/conventions.md §1).
 
     Entry points (CLI, tests, studies) switch x64 on; importing the library never does.
     """
@@ -146,8 +147,6 @@ class Real(Rule):
     def check(self, key, value, unit=""):
         if value is None and self.optional:
             return None
-        if is_tracer(value):
-            return value
         x = _real_scalar(key, value)
         if not math.isfinite(x):
             raise ValueError(f"{key} = {_fmt(x)} is invalid: must be a finite number")
@@ -233,8 +232,6 @@ class Reals(Rule):
         return np.asarray([float(v) for v in value], dtype=np.float64)
 
     def check(self, key, value, unit=""):
-        if is_tracer(value):
-            return value
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError, OverflowError, RecursionError):

@@ -10,7 +10,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from harwing_jax.benchmark import run  # noqa: E402
+from harwing_jax.edges.benchmark import run  # noqa: E402
 
 
 def main(argv):

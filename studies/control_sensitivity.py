@@ -22,10 +22,11 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from harwing_jax import api, presets, timedomain  # noqa: E402
+from harwing_jax import presets  # noqa: E402
 from harwing_jax.config import load_config  # noqa: E402
 from harwing_jax.control.lqg import fit_viscous, lqr_gain  # noqa: E402
 from harwing_jax.model import assemble  # noqa: E402
+from harwing_jax.services import api, timedomain  # noqa: E402
 
 STUDIES = {
     "dampers.lever_arm": [0.05, 0.1, 0.2, 0.5, 1.0],

@@ -11,7 +11,8 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from harwing_jax import api, presets  # noqa: E402
+from harwing_jax import presets  # noqa: E402
+from harwing_jax.services import api  # noqa: E402
 
 PUBLISHED = (137.2, 70.7)  # m/s, rad/s (Goland 1945)
 

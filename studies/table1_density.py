@@ -12,7 +12,8 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from harwing_jax import api, params, presets  # noqa: E402
+from harwing_jax import params, presets  # noqa: E402
+from harwing_jax.services import calibration  # noqa: E402
 
 
 def main():
@@ -21,7 +22,7 @@ def main():
     print("|---|---|---|---|")
     for rho in (1.0, 1.1, 1.15, 1.2, 1.225, 1.3):
         cfg = dataclasses.replace(literal, air=params.Air(density=rho))
-        cal = api.calibrate(cfg, 12.5)
+        cal = calibration.calibrate(cfg, 12.5)
         f = cal.flutter_frequency_hz
         print(f"| {rho} | {cal.factor:.2f} | {f:.4f} | {100 * (f / 0.753 - 1):+.2f} % |")
 

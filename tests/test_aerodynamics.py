@@ -1,7 +1,7 @@
-"""Theodorsen strip aerodynamics with a flap and Jones lag states (SPEC 3).
+"""Theodorsen strip aerodynamics with a flap and Jones lag states (Eq. 11-16).
 
 Three kinds of reference, all computed inside this file:
-- Theodorsen's T-functions re-typed from SPEC 3 (numpy), and limits where they are known
+- Theodorsen's T-functions re-typed independently (numpy), and limits where they are known
   in closed form (no flap c = 1; a flap spanning the whole chord c = -1 is a pitch about the
   leading edge);
 - steady thin-airfoil theory: the pressure jump of a flat plate with a deflected flap
@@ -9,9 +9,9 @@ Three kinds of reference, all computed inside this file:
   the elastic axis and hinge moment; the lift slope 2 pi and flap effectiveness 2 T10;
 - Theodorsen's exact C(k) = H1(k) / (H1(k) + i H0(k)) from scipy.special.hankel2.
 
-Sign convention (SPEC 1, 3): loads sit on the left-hand side with h positive down, so the
-first LHS component is the lift (up), the second minus the nose-up moment about the elastic
-axis, the third minus the trailing-edge-down hinge moment.
+Sign convention (docs/conventions.md §1, §3): loads sit on the left-hand side with h
+positive down, so the first LHS component is the lift (up), the second minus the nose-up
+moment about the elastic axis, the third minus the trailing-edge-down hinge moment.
 """
 
 import dataclasses
@@ -40,7 +40,7 @@ PI = np.pi
 
 
 def ref_t_functions(a, c):
-    """SPEC 3's T-functions, typed again from the text (numpy)."""
+    """Theodorsen's T-functions, typed again independently of the library (numpy)."""
     s = np.sqrt(1.0 - c**2)
     ac = np.arccos(c)
     T = {}
@@ -65,7 +65,7 @@ def ref_t_functions(a, c):
 
 
 def ref_section_matrices(b, a, c, rho):
-    """Ma, Ca, Ka, R, S1, S2 of SPEC 3 (numpy)."""
+    """Ma, Ca, Ka, R, S1, S2 of Eq. 17 (numpy)."""
     T = ref_t_functions(a, c)
     q = rho * b**2
     Ma = q * np.array(
@@ -316,8 +316,8 @@ def test_jones_against_theodorsen_hankel():
     Ce = theodorsen_exact(k)
     np.testing.assert_allclose(Cj, jones_paper(k), rtol=1e-14)
     err = np.abs(Cj - Ce)
-    # SPEC 3: "within 2 %". As a fraction of the quasi-steady value C(0) = 1 it holds
-    # everywhere on (0, 1] (max 0.0146 near k = 0.4).
+    # Jones "within 2 %" of Theodorsen (docs/conventions.md §3): as a fraction of the
+    # quasi-steady value C(0) = 1 it holds everywhere on (0, 1] (max 0.0146 near k = 0.4).
     assert err.max() < 0.02
     # Relative to |C(k)| itself Jones' two-pole fit is off by up to 2.34 % near k = 0.56
     # (0.02 bound holds only for k < 0.28); that is the fit, not the rounding 0.0075075 ->
@@ -340,10 +340,10 @@ def test_jones_against_theodorsen_hankel():
 @pytest.mark.xfail(
     strict=True,
     reason="Jones' two-pole C(k) is 2.34 % off |C(k)| near k = 0.56 (> 2 % for k > 0.28); "
-    "SPEC 3's '2 %' holds only as |dC| < 0.02 (absolute, i.e. of C(0) = 1)",
+    "the usual '2 %' holds only as |dC| < 0.02 (absolute, i.e. of C(0) = 1)",
 )
 def test_jones_within_two_percent_relative():
-    """The relative reading of SPEC 3's claim, kept as a strict xfail so that it is
+    """The relative reading of the '2 %' claim, kept as a strict xfail so that it is
     noticed if the approximation (or the claim) changes."""
     k = np.linspace(0.01, 1.0, 100)
     Cj = np.asarray(jones_lift_deficiency(jnp.asarray(k)))

@@ -1,8 +1,8 @@
-"""The aeroelastic state space As(U) of SPEC 4 and its damper inputs.
+"""The aeroelastic state space As(U) of Eq. 17-21 and its damper inputs.
 
 References written inside this file: the quadratic eigenproblem of the structure plus the
 apparent mass (scipy.linalg.eig on a companion pencil), damped in-vacuo modes from
-scipy.linalg.eigh, and a strip-by-strip numpy assembly of As(U) typed from SPEC 3-4 (only
+scipy.linalg.eigh, and a strip-by-strip numpy assembly of As(U) typed from Eq. 17-21 (only
 the mode shapes and the generalized structural matrices are taken from the library; both are
 tested in tests/test_structure.py).
 """
@@ -17,10 +17,10 @@ import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 
 from harwing_jax import params, presets
-from harwing_jax.services import api
 from harwing_jax.control import build_loop, scheme_named
 from harwing_jax.model import aeroelastic
 from harwing_jax.model.structure import mode_shapes, structural_model
+from harwing_jax.services import api
 
 from helpers import as_arrays, assemble_jit, with_dampers, with_model, with_wing
 
@@ -79,7 +79,7 @@ def psi(y, nb, span):
 
 
 def ref_section(b, a, c, rho):
-    """SPEC 3: Ma, Ca, Ka, R, S1, S2 (numpy)."""
+    """Eq. 17: Ma, Ca, Ka, R, S1, S2 (numpy)."""
     s, ac = np.sqrt(1 - c**2), np.arccos(c)
     T1 = -(2 + c**2) * s / 3 + c * ac
     T3 = (
@@ -117,7 +117,7 @@ def ref_section(b, a, c, rho):
 
 
 def reference_state_matrix(cfg, struct, U):
-    """As(U) of SPEC 4, plain loops over the strips."""
+    """As(U) of Eq. 19, plain loops over the strips."""
     w, mdl = cfg.wing, cfg.model
     b, a, c, span, rho = w.semichord, w.elastic_axis, w.hinge, w.semispan, cfg.air.density
     Na = mdl.n_strips
@@ -305,7 +305,7 @@ def test_input_matrix_is_hinge_moment(flexible_aileron):
 
 
 def test_rigid_aileron_dampers_are_indistinguishable(paper):
-    """SPEC 2 fact 2: with N_beta = 1 every damper sees the same motion."""
+    """docs/conventions.md §2.1, fact 2: with N_beta = 1 every damper sees the same motion."""
     cfg, _ = paper
     cfg = with_dampers(cfg, [0.0, 0.37, cfg.wing.semispan / 3, cfg.wing.semispan], [1.0] * 4)
     plant = assemble(cfg)

@@ -11,9 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import harwing_jax
 from harwing_jax import config, presets
-from harwing_jax.edges import cli
-from harwing_jax.services import api, batch, timedomain
 from harwing_jax.config import validation as validate_module
 from harwing_jax.control import (
     AbstractController,
@@ -24,11 +23,13 @@ from harwing_jax.control import (
     scheme_named,
 )
 from harwing_jax.devices import AbstractHingeDevice, NoDevice, ViscousDamper
+from harwing_jax.edges import cli
 from harwing_jax.model import assemble, mode_shapes
+from harwing_jax.services import api, batch, calibration, timedomain
 
 from helpers import as_arrays, with_dampers, with_model
 
-PACKAGE = pathlib.Path(api.__file__).parent
+PACKAGE = pathlib.Path(harwing_jax.__file__).parent
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_plant_slices_and_selectors(flexible):
     q, qd = x[plant.q], x[plant.qdot]
     np.testing.assert_allclose(plant.damper_deflection() @ x, A[:, 2] @ q, rtol=1e-14)
     np.testing.assert_allclose(plant.damper_rate() @ x, A[:, 2] @ qd, rtol=1e-14)
-    # SPEC 7's sensors: tip plunge, tip pitch, then the aileron at each damper.
+    # The sensors (docs/conventions.md §7): tip plunge, tip pitch, the aileron at each damper.
     y = plant.measurement() @ x
     assert y.shape == (2 + plant.n_dampers,)
     np.testing.assert_allclose(y[:2], tip[:2] @ q, rtol=1e-14)
@@ -211,8 +212,8 @@ def test_each_entry_point_validates_once(monkeypatch):
         (lambda: api.flutter("hu-zhou-2007"), "config"),
         (lambda: api.sweep(presets.hu_zhou_2007(), "fast"), "speeds"),
         (lambda: api.sweep(presets.hu_zhou_2007(), [1.0, 2.0], devices=1.5), "devices"),
-        (lambda: api.calibrate(presets.hu_zhou_2007_literal(), "12.5"), "target_speed"),
-        (lambda: api.calibrate(presets.hu_zhou_2007_literal(), 10**400), "target_speed"),
+        (lambda: calibration.calibrate(presets.hu_zhou_2007_literal(), "12.5"), "target_speed"),
+        (lambda: calibration.calibrate(presets.hu_zhou_2007_literal(), 10**400), "target_speed"),
         (lambda: api.flutter(presets.hu_zhou_2007(), control=["passive"]), "control"),
         (lambda: api.flutter(presets.hu_zhou_2007(), control="clipped"), "control"),
         (lambda: api.sweep(presets.hu_zhou_2007(), [10**400, 1.0]), "speeds"),
@@ -302,17 +303,102 @@ def test_the_package_imports_have_no_cycle():
     graphlib.TopologicalSorter(graph).prepare()  # CycleError names the cycle
 
 
-@pytest.mark.parametrize(
-    "layer", ["model", "devices", "control", "analysis", "simulate", "design"]
-)
+ROOMS = {
+    # foundations: what a parameter may hold, the parameter pytrees, presets, statuses
+    "rules": 0,
+    "status": 0,
+    "params": 0.1,
+    "presets": 0.2,
+    # the configuration as a user writes it (TOML, --set, validation)
+    "config": 1,
+    # numerics, in the order they build on each other
+    "model": 1,
+    "devices": 2,
+    "control": 3,
+    "analysis": 4,
+    "simulate": 4,
+    "programs": 5,
+    "design": 6,
+    # services, then the edges
+    "services": 7,
+    "edges": 8,
+}
+"""The rooms of the package and their rank: a module imports only rooms of lower rank, or
+its own room."""
+
+
+def _room(module: str) -> str:
+    return module.split(".")[1]
+
+
+def _package_imports():
+    """(module, imported module, imported names) for every import inside the package,
+    relative or absolute, deferred imports inside functions included."""
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+        module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+                yield path, module, target, [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("harwing_"):
+                yield path, module, node.module, [a.name for a in node.names]
+
+
+def test_every_module_lives_in_a_room():
+    for path in PACKAGE.rglob("*.py"):
+        parts = path.relative_to(PACKAGE).parts
+        if parts == ("__init__.py",):
+            continue
+        assert path.relative_to(PACKAGE).with_suffix("").parts[0] in ROOMS, path
+
+
+def test_no_room_imports_upward():
+    """Foundations import nothing above them, numerics no configuration, service or edge,
+    services no edge; the package's own ``__init__`` (the public names) is exempt."""
+    for path, module, target, names in _package_imports():
+        if module == "harwing_jax":
+            continue
+        targets = [target] if target != "harwing_jax" else [f"harwing_jax.{n}" for n in names]
+        for t in targets:
+            if t.count(".") < 1:
+                continue
+            here, there = _room(module), _room(t)
+            assert there == here or ROOMS[there] < ROOMS[here], (path, t)
+
+
+def test_no_private_name_is_imported_across_modules():
+    """``from .x import _y`` or ``x._y`` on an imported module: a private helper used
+    elsewhere should be public where it is defined."""
+    modules = {}
+    for path, module, target, names in _package_imports():
+        for name in names:
+            assert not name.startswith("_"), (path, target, name)
+        modules.setdefault(path, set()).update(names if target != "__future__" else [])
+    for path, imported in modules.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in imported
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+            ):
+                raise AssertionError((path, f"{node.value.id}.{node.attr}"))
+
+
+@pytest.mark.parametrize("layer", ["model", "devices", "control", "analysis", "simulate"])
 def test_numerics_do_not_import_the_configuration_layer(layer):
     for path in (PACKAGE / layer).glob("*.py"):
         for name in _imports(path):
-            assert "config" not in name and "api" not in name and "cli" not in name, (path, name)
+            assert "config" not in name and "services" not in name, (path, name)
+            assert "edges" not in name and "programs" not in name, (path, name)
 
 
 def test_plots_import_no_jax():
-    names = _imports(PACKAGE / "plots.py")
+    names = _imports(PACKAGE / "edges" / "plots.py")
     assert not any(n == "jax" or n.startswith("jax.") for n in names)
     assert "matplotlib.pyplot" not in names
 
@@ -327,7 +413,7 @@ def test_every_re_export_is_public_where_it_is_defined():
     ``mod.__all__`` too, and every name of an ``__all__`` must exist."""
     import importlib
 
-    root = pathlib.Path(api.__file__).parent
+    root = PACKAGE
     for init in root.rglob("__init__.py"):
         package = ".".join(("harwing_jax", *init.parent.relative_to(root).parts))
         for node in ast.parse(init.read_text()).body:
@@ -341,6 +427,8 @@ def test_every_re_export_is_public_where_it_is_defined():
             for alias in node.names:
                 assert alias.name in public, f"{package} re-exports {module.__name__}.{alias.name}"
     for path in root.rglob("*.py"):
+        if path.name == "__main__.py":  # running it is the command itself
+            continue
         name = ".".join(("harwing_jax", *path.relative_to(root).with_suffix("").parts))
         module = importlib.import_module(name.removesuffix(".__init__"))
         for item in getattr(module, "__all__", ()):

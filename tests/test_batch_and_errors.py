@@ -12,10 +12,10 @@ import pytest
 
 from harwing_jax import presets
 from harwing_jax.edges import cli
-from harwing_jax.services import api
-from harwing_jax.services.batch import flutter_batch, vary, with_value
 from harwing_jax.edges.io import Staged
 from harwing_jax.model import assemble
+from harwing_jax.services import api
+from harwing_jax.services.batch import flutter_batch, vary, with_value
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
@@ -209,7 +209,7 @@ def test_interrupt_exits_130(monkeypatch):
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "_run", interrupted)
+    monkeypatch.setattr(cli.app, "_run", interrupted)
     run = harwing("flutter", "--json")
     assert run.code == 130
     assert run.err_lines == ["harwing flutter: interrupted"]

@@ -1,4 +1,4 @@
-"""End-to-end tests of the ``harwing`` command (SPEC 10).
+"""End-to-end tests of the ``harwing`` command (docs/conventions.md §9).
 
 Most tests call :func:`harwing_jax.edges.cli.main` in-process, so the JAX compile cache is shared
 between them; runs that several tests read are module-scoped fixtures. A few real subprocess
@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from harwing_jax import presets
-from harwing_jax.services import api
 from harwing_jax.config import flat_float_keys, get_value, load_config, to_toml
+from harwing_jax.services import api
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
@@ -338,7 +338,8 @@ def test_reproduce_control_stage_without_an_uncontrolled_flutter_point(monkeypat
     """A configuration that does not flutter in its range has no speed to fix the active
     design at: that row is empty, the text says n/a, and nothing raises. The MR bisections
     are stubbed (they are not what is checked here)."""
-    from harwing_jax import reproduce, timedomain
+    from harwing_jax.edges import reproduce
+    from harwing_jax.services import timedomain
 
     class NoPoint:
         flutter_speed_m_s = None
@@ -444,7 +445,7 @@ def test_top_level_help():
 
 def _subprocess(tmp_path, *argv: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "harwing_jax.cli", *argv],
+        [sys.executable, "-m", "harwing_jax.edges.cli", *argv],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -481,9 +482,9 @@ def test_subprocess_invalid_input(tmp_path, argv, needle):
     assert needle in lines[0]
 
 
-# --------------------------------------------------------------------------- known gaps
-# SPEC 10 behaviour the CLI does not have yet; strict, so a fix turns these into failures
-# that say the marker can go.
+# --------------------------------------------------------------------------- former gaps
+# Contract behaviour (docs/conventions.md §9: one line on stderr, exit code 2) that the CLI
+# once lacked; the xfail markers went with the fix, and these tests now guard it.
 
 
 @pytest.mark.parametrize(
@@ -500,7 +501,7 @@ def test_invalid_input_stderr_is_one_line(argv):
 def test_unwritable_out_is_invalid_input(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
-    run = harwing("flutter", "--out", str(blocker / "sub"), "--json")  # raises today
+    run = harwing("flutter", "--out", str(blocker / "sub"), "--json")
     assert run.code == 2, run
     assert len(run.err_lines) == 1, run
 

@@ -1,4 +1,4 @@
-"""Configuration loading, validation and TOML round trip (SPEC 10)."""
+"""Configuration loading, validation and TOML round trip (docs/conventions.md §9)."""
 
 import dataclasses
 import math
@@ -390,16 +390,27 @@ def test_validate_rejects_non_python_ints_and_bad_shapes():
         validate(dataclasses.replace(cfg, wing=dataclasses.replace(cfg.wing, mass=True)))
 
 
-def test_validate_accepts_jax_scalars_and_skips_tracers():
+def test_validate_accepts_jax_scalars_and_refuses_tracers():
     cfg = presets.preset("hu-zhou-2007")
     as_jax = jax.tree_util.tree_map(jax.numpy.asarray, cfg)
     assert validate(as_jax) is as_jax
+    bad = dataclasses.replace(
+        cfg, wing=dataclasses.replace(cfg.wing, mass=jax.numpy.asarray(-1.0))
+    )
+    with pytest.raises(ValueError, match=r"^wing\.mass = -1\.0 is invalid"):
+        validate(bad)  # concrete JAX values are checked like any other
 
     def f(c):
         validate(c)
         return c.wing.mass * 2.0
 
-    assert float(jax.grad(f)(cfg).wing.mass) == 2.0
+    # Validation is host-side: under a transformation there is no value to check.
+    refused = r"^config: validate checks concrete configurations on the host"
+    with pytest.raises(TypeError, match=refused):
+        jax.grad(f)(cfg)
+    with pytest.raises(TypeError, match=refused):
+        jax.jit(f)(as_jax)
+    assert float(jax.grad(lambda c: c.wing.mass * 2.0)(validate(cfg)).wing.mass) == 2.0
 
 
 def test_require_x64_refuses_float32():

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from harwing_jax import presets
-from harwing_jax.services import timedomain
 from harwing_jax.control import build_loop, scheme_named
 from harwing_jax.control.lqg import fit_viscous, lqr_gain
 from harwing_jax.control.semi_active import Clipped
 from harwing_jax.model import assemble
+from harwing_jax.services import timedomain
 from harwing_jax.simulate import growth_rate, replace_controller, run
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok

@@ -12,11 +12,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from harwing_jax import params, presets
-from harwing_jax.analysis import FlutterStatus, critical_point
-from harwing_jax.services.api import calibrate, flutter, flutter_point, flutter_speed_gradient, sweep
+from harwing_jax import params, presets, programs
+from harwing_jax.analysis import critical_point
 from harwing_jax.control import build_loop, scheme_named
 from harwing_jax.model.aerodynamics import JONES_POLES, JONES_WEIGHTS
+from harwing_jax.services.api import (
+    flutter,
+    flutter_speed_gradient,
+    sweep,
+)
+from harwing_jax.services.calibration import calibrate
+from harwing_jax.services.prepare import resolve_search
+from harwing_jax.status import Status
 
 from helpers import as_arrays, with_model, with_wing
 
@@ -273,9 +280,11 @@ def test_forward_and_reverse_and_vmap_agree(speed_fn):
 def test_frequency_gradient_matches_finite_differences():
     cfg = as_arrays(FLEX)
 
+    search = resolve_search(FLEX)
+
     def freq(rho):
         c = eqx.tree_at(lambda c: c.air.density, cfg, rho)
-        return flutter_point(c).flutter_frequency
+        return programs.flutter_point(c.parameters, scheme_named("none"), search).flutter_frequency
 
     rho = cfg.air.density
     ad = float(jax.grad(freq)(rho))
@@ -308,10 +317,10 @@ class _Broken(eqx.Module):
 def test_critical_point_and_gradient_on_an_analytic_system():
     sys_ = _Rotating(p=jnp.asarray(2.0), q=jnp.asarray(3.0), w=jnp.asarray(0.7))
     cp = critical_point(sys_, 0.1, 5.0, 50)
-    assert int(cp.flutter_status) == FlutterStatus.FOUND
+    assert int(cp.flutter_status) == Status.FOUND
     assert float(cp.flutter_speed) == pytest.approx(np.sqrt(2.0), rel=1e-14)
     assert float(cp.flutter_frequency) == pytest.approx(0.7 * (np.sqrt(2.0) + 1.0), rel=1e-13)
-    assert int(cp.divergence_status) == FlutterStatus.STABLE_IN_RANGE
+    assert int(cp.divergence_status) == Status.STABLE_IN_RANGE
     g = eqx.filter_grad(lambda s: critical_point(s, 0.1, 5.0, 50).flutter_speed)(sys_)
     # U* = sqrt(p): dU*/dp = 1/(2 sqrt p); q and w do not move the crossing.
     assert float(g.p) == pytest.approx(0.5 / np.sqrt(2.0), rel=1e-12)
@@ -323,10 +332,10 @@ def test_critical_point_and_gradient_on_an_analytic_system():
 
 def test_non_finite_system_is_reported_not_hidden():
     cp = critical_point(_Broken(), 0.1, 5.0, 10)
-    assert int(cp.flutter_status) == FlutterStatus.NON_FINITE
+    assert int(cp.flutter_status) == Status.NON_FINITE
     assert np.isnan(float(cp.flutter_speed))
     # throw: raised, not reported, as equinox's runtime error (a RuntimeError) that says why.
-    message = re.escape(FlutterStatus.NON_FINITE.message)
+    message = re.escape(Status.NON_FINITE.message)
     with pytest.raises(eqx.EquinoxRuntimeError, match=message):
         jax.block_until_ready(critical_point(_Broken(), 0.1, 5.0, 10, throw=True).flutter_speed)
     found = critical_point(_Rotating(*map(jnp.asarray, (2.0, 3.0, 0.7))), 0.1, 5.0, 50, throw=True)
@@ -336,7 +345,7 @@ def test_non_finite_system_is_reported_not_hidden():
 def test_regression_pins(goland, literal):
     """Pins on this model's own values (not on the published ones), so that a change which
     stays inside the benchmark tolerances above still shows. An independent NumPy/SciPy
-    re-implementation of SPEC 2-4 written during review gave the same numbers to 1e-12."""
+    re-implementation of Eq. 1-21 written during review gave the same numbers to 1e-12."""
     assert goland.flutter_speed_m_s == pytest.approx(137.3411654, rel=1e-6)
     assert 2 * np.pi * goland.flutter_frequency_hz == pytest.approx(69.34166, rel=1e-6)
     assert literal.flutter_speed_m_s == pytest.approx(0.2782730477, rel=1e-6)
@@ -355,8 +364,8 @@ def test_near_vacuum_a_marginal_mode_is_never_a_crossing():
     rep = flutter(cfg, speed_min=1e-3, speed_max=1.0)
     assert not rep.found
     assert rep.reason in (
-        FlutterStatus.UNSTABLE_AT_MIN.message,
-        FlutterStatus.STABLE_IN_RANGE.message,
+        Status.UNSTABLE_AT_MIN.message,
+        Status.STABLE_IN_RANGE.message,
     )
     assert rep.divergence_speed_m_s is None
     A = np.asarray(_state_matrix(as_arrays(cfg.parameters), 1e-3))

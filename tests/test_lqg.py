@@ -19,7 +19,6 @@ import scipy.linalg as sl
 from scipy.optimize import brentq, linear_sum_assignment
 
 from harwing_jax import presets
-from harwing_jax.services import api
 from harwing_jax.control import (
     LQG,
     Active,
@@ -27,13 +26,17 @@ from harwing_jax.control import (
     FixedLQG,
     NoControl,
     StaticGain,
-    scheme_named,
     design_lqg,
     fit_viscous,
+    kalman_design,
     kalman_gain,
+    lqr_design,
     lqr_gain,
+    scheme_named,
 )
 from harwing_jax.devices import IdealActuator
+from harwing_jax.services import api, prepare
+from harwing_jax.status import Status
 
 from helpers import as_arrays, assemble_jit
 
@@ -223,10 +226,30 @@ def test_bad_input_and_failed_designs_are_reported(cfg, plant):
         design_lqg(plant, 0.0, control)
     # No hinge moment reaches the wing: above the flutter speed nothing can stabilise it.
     dead = dataclasses.replace(plant, inputs=jnp.zeros_like(plant.inputs))
-    with pytest.raises(FloatingPointError, match=r"^control: the LQR design at 15 m/s failed"):
+    failed = r"\nequinox\.EquinoxRuntimeError: control: the LQR design failed: no stabilising"
+    with pytest.raises(eqx.EquinoxRuntimeError, match=failed):
         lqr_gain(dead, 15.0, control)
-    with pytest.raises(FloatingPointError, match=r"^control: the LQR design at 12\.5 m/s"):
+    with pytest.raises(eqx.EquinoxRuntimeError, match=failed):
         design_lqg(dead, 15.0, control_with(cfg, design_speed=12.5))
+    # The estimator alone can fail too: no sensor sees the wing.
+    blind = dataclasses.replace(
+        plant,
+        tip_shapes=jnp.zeros_like(plant.tip_shapes),
+        damper_shapes=jnp.zeros_like(plant.damper_shapes),
+    )
+    kalman_failed = r"control: the Kalman filter design failed: no stabilising"
+    with pytest.raises(eqx.EquinoxRuntimeError, match=kalman_failed):
+        kalman_gain(blind, 15.0, control)
+    with pytest.raises(eqx.EquinoxRuntimeError, match=kalman_failed):
+        design_lqg(blind, 15.0, control)
+    # throw=False: NaN gains, and the status with them from the traceable designs.
+    assert np.all(np.isnan(lqr_gain(dead, 15.0, control, throw=False)))
+    fixed = design_lqg(blind, 15.0, control, throw=False)
+    assert np.all(np.isnan(fixed.gain)) and np.all(np.isnan(fixed.estimator_gain))
+    K, info = eqx.filter_jit(lqr_design)(dead, jnp.asarray(15.0), control)
+    assert int(info.status) == Status.DESIGN_FAILED and np.all(np.isnan(K))
+    L, info = eqx.filter_jit(kalman_design)(plant, jnp.asarray(15.0), control)
+    assert int(info.status) == Status.FOUND and np.all(np.isfinite(L))
     # Inside a compiled program nothing raises: the scheduled controller's gains turn NaN,
     # and so does the closed loop a flutter search would judge (NON_FINITE, not a result).
     scheduled = ClosedLoop(dead, IdealActuator(), LQG(control))
@@ -273,7 +296,7 @@ def test_passive_and_active_flutter_speeds_against_scipy(cfg, plant):
 
     assert scheme_named("active") == Active()
     assert Active().extra_states(cfg.parameters, "modal") == 16
-    assert api._states(cfg, Active()) == 96
+    assert prepare.state_count(cfg, Active()) == 96
     none, passive = api.flutter(cfg), api.flutter(cfg, "passive")
     fixed = dataclasses.replace(cfg, control=control_with(cfg, design_speed=Ud))
     active = api.flutter(fixed, "active")

@@ -1,4 +1,4 @@
-"""The Bouc-Wen MR hinge damper (SPEC 6) and ``harwing damper-loop`` (SPEC 10).
+"""The Bouc-Wen MR hinge damper (Eq. 22) and ``harwing damper-loop`` (docs/conventions.md §9).
 
 Every loop with the default set-up (4 cycles, 1025 saved points) runs one compiled program;
 the module-scoped loops below compile it once and the CLI runs reuse it.
@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 
 import equinox as eqx
 import jax
@@ -32,6 +33,8 @@ from harwing_jax.devices import (
 )
 from harwing_jax.params import mr_from_paper_units
 from harwing_jax.simulate import DamperLoop, damper_loop
+from harwing_jax.simulate.damper_loop import check_damper_loop_inputs
+from harwing_jax.status import Status
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
@@ -288,11 +291,33 @@ def test_bad_parameters_raise(mr):
 
 def test_failed_solve_raises_or_is_reported(mr, loops_1cm):
     unbounded = _with(mr, gamma=-1.0e7)  # gamma + beta < 0: z blows up within the stroke
-    with pytest.raises(FloatingPointError, match="^damper-loop: .*max"):
+    failed = "\nequinox.EquinoxRuntimeError: " + re.escape(Status.SOLVER_FAILED.message)
+    with pytest.raises(eqx.EquinoxRuntimeError, match=failed):
         damper_loop(unbounded, 0.01, 2.0, 1.0)
     quiet = damper_loop(unbounded, 0.01, 2.0, 1.0, throw=False)
-    assert not bool(quiet.ok)
+    assert not bool(quiet.ok) and int(quiet.status) == Status.SOLVER_FAILED
     assert np.isnan(float(quiet.energy_per_cycle_j)) and np.isnan(float(quiet.peak_force_n))
+    assert all(int(loop.status) == Status.FOUND for loop in loops_1cm.values())
+    # Under a transformation too: the run raises at run time, or reports per member.
+    with pytest.raises(eqx.EquinoxRuntimeError, match=failed):
+        eqx.filter_jit(lambda v: damper_loop(unbounded, 0.01, 2.0, v).peak_force_n)(1.0)
+    gammas = jnp.asarray([float(mr.gamma), -1.0e7])
+    statuses = jax.vmap(
+        lambda g: damper_loop(_with(mr, gamma=g), 0.01, 2.0, 1.0, throw=False).status
+    )(gammas)
+    np.testing.assert_array_equal(statuses, [Status.FOUND, Status.SOLVER_FAILED])
+
+
+def test_host_check_reads_python_and_numpy_numbers_only(mr):
+    """check_damper_loop_inputs refuses bad host values before anything is traced, returns
+    the static settings (the step bound defaulted) and leaves JAX arrays to the program."""
+    cycles, n_save, max_steps = check_damper_loop_inputs(mr, 0.01, 2.0, np.float64(1.0))
+    assert (cycles, n_save) == (4, 1024) and max_steps == 1 << 16
+    with pytest.raises(ValueError, match=r"^voltage = 4\.5 is invalid.*dampers\.v_max"):
+        check_damper_loop_inputs(mr, 0.01, 2.0, np.float64(4.5))
+    with pytest.raises(ValueError, match=r"^amplitude"):
+        check_damper_loop_inputs(mr, np.array(-0.01), 2.0, 1.0)
+    assert check_damper_loop_inputs(mr, jnp.asarray(-0.01), 2.0, 1.0)[0] == 4
 
 
 # ------------------------------------------------------------------------------ the CLI

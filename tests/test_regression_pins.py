@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from harwing_jax import presets
-from harwing_jax.services.api import flutter, flutter_speed_gradient
 from harwing_jax.config import flat_float_keys, get_value
+from harwing_jax.services.api import flutter, flutter_speed_gradient
 
 from helpers import with_dampers, with_model, with_wing
 

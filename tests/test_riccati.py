@@ -19,12 +19,13 @@ import scipy.linalg as sl
 
 from harwing_jax import presets
 from harwing_jax.control import riccati
+from harwing_jax.status import Status
 
 from helpers import as_arrays, assemble_jit, with_model
 
 _solve_care = jax.jit(riccati.solve_care)
 _kalman = jax.jit(riccati.kalman)
-_lyapunov = jax.jit(riccati.solve_lyapunov)
+lyapunov_solve = jax.jit(riccati.solve_lyapunov)
 
 pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
@@ -64,6 +65,7 @@ def test_care_matches_scipy_below_and_above_flutter(plants, n):
             ref = sl.solve_continuous_are(A, B, Q, R)
             assert relerr(X, ref) < 1e-8, (n, U, q, r)
             assert bool(info.ok) and info.failure() is None
+            assert int(info.status) == Status.FOUND
             assert float(info.residual) < 1e-13
             np.testing.assert_array_equal(X, np.asarray(X).T)
             K = np.linalg.solve(R, B.T @ np.asarray(X))
@@ -86,7 +88,7 @@ def test_kalman_matches_scipy(plants):
 def test_lyapunov_matches_scipy(plants):
     A = plants[48]["A"](10.0)  # stable below the flutter speed
     Q = plants[48]["W"] + np.eye(48)
-    X = _lyapunov(A, Q)
+    X = lyapunov_solve(A, Q)
     assert relerr(X, sl.solve_continuous_lyapunov(A.T, -Q)) < 1e-8
 
 
@@ -132,22 +134,39 @@ def _unstabilisable():
     return np.diag([1.0, -1.0]), np.array([[0.0], [1.0]]), np.eye(2), np.eye(1)
 
 
-def test_failure_is_flagged_inside_jit_and_raised_in_words_outside():
+@eqx.filter_jit
+def _checked_care(A, B, Q, R, what):
+    X, info = riccati.solve_care(A, B, Q, R)
+    return riccati.error_if_failed(X, info, what), info
+
+
+def test_failure_is_a_status_and_raises_at_run_time_when_asked():
     X, info = _solve_care(*_unstabilisable())  # no exception inside the compiled program
-    assert not bool(info.ok)
-    with pytest.raises(FloatingPointError, match=r"^design: no stabilising solution"):
-        riccati.raise_if_failed(info, "design")
+    assert not bool(info.ok) and int(info.status) == Status.DESIGN_FAILED
+    assert Status(int(info.status)).is_failure
+    assert re.match(r"^no stabilising solution", info.failure()), info.failure()
+    with pytest.raises(eqx.EquinoxRuntimeError, match=r"design: no stabilising solution"):
+        _checked_care(*_unstabilisable(), "design")
     # An undamped, unweighted, unactuated oscillator: Hamiltonian eigenvalues on the axis.
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    _, info = _solve_care(A, np.zeros((2, 1)), np.zeros((2, 2)), np.eye(1))
-    assert not bool(info.ok)
-    unstable = r"^no stabilising solution was found: the closed loop it gives is not stable \("
-    assert re.match(unstable, info.failure()), info.failure()
-    with pytest.raises(FloatingPointError, match=r"^oscillator: " + unstable[1:]):
-        riccati.raise_if_failed(info, "oscillator")
-    # Under a trace there is nothing to raise: the flag is the report.
-    flag = jax.jit(lambda *a: (riccati.raise_if_failed(riccati.solve_care(*a)[1], "x"), 0)[1])
-    assert flag(*_unstabilisable()) == 0
+    oscillator = (A, np.zeros((2, 1)), np.zeros((2, 2)), np.eye(1))
+    _, info = _solve_care(*oscillator)
+    assert not bool(info.ok) and int(info.status) == Status.DESIGN_FAILED
+    unstable = r"no stabilising solution was found: the closed loop it gives is not stable \("
+    assert re.match("^" + unstable, info.failure()), info.failure()
+    with pytest.raises(eqx.EquinoxRuntimeError, match=r"oscillator: " + unstable):
+        _checked_care(*oscillator, "oscillator")
+    # A good solve passes the check and reports FOUND.
+    A, B, Q, R = np.diag([1.0, -1.0]), np.ones((2, 1)), np.eye(2), np.eye(1)
+    X, info = _checked_care(A, B, Q, R, "good")
+    assert int(info.status) == Status.FOUND and info.failure() is None
+    np.testing.assert_allclose(X, sl.solve_continuous_are(A, B, Q, R), rtol=1e-12)
+    # Batched: the statuses travel per member, and one failed member makes the check raise.
+    batch = [np.stack([a, b]) for a, b in zip(_unstabilisable(), (A, B, Q, R))]
+    _, infos = jax.vmap(_solve_care)(*batch)
+    np.testing.assert_array_equal(infos.status, [Status.DESIGN_FAILED, Status.FOUND])
+    with pytest.raises(eqx.EquinoxRuntimeError, match=r"batch: no stabilising solution"):
+        eqx.filter_vmap(_checked_care, in_axes=(0, 0, 0, 0, None))(*batch, "batch")
 
 
 def test_bad_input_raises_value_error_naming_the_argument():
@@ -164,10 +183,24 @@ def test_bad_input_raises_value_error_naming_the_argument():
         riccati.kalman(A, np.ones((1, 3)), B, np.eye(2), np.eye(1))
     with pytest.raises(ValueError, match="A contains non-finite"):
         riccati.solve_care(np.full((3, 3), np.nan), B, Q, R)
+    with pytest.raises(ValueError, match="V must be positive definite"):
+        riccati.kalman(A, np.ones((1, 3)), B, 1.0, -np.eye(1))
+    # The same bad values as JAX arrays are the caller's: they show as a failed solve.
+    _, info = _solve_care(jnp.full((3, 3), jnp.nan), B, Q, R)
+    assert int(info.status) == Status.DESIGN_FAILED
+    _, info = _solve_care(A, B, Q, -jnp.eye(1))
+    assert int(info.status) == Status.DESIGN_FAILED
 
 
 def test_info_is_a_pytree_of_scalars():
     _, info = _solve_care(*_unstabilisable())
     fields = {f.name for f in dataclasses.fields(info)}
-    assert fields == {"sign_iterations", "newton_iterations", "residual", "stability_error", "ok"}
+    assert fields == {
+        "sign_iterations",
+        "newton_iterations",
+        "residual",
+        "stability_error",
+        "status",
+    }
     assert all(np.shape(x) == () for x in jax.tree_util.tree_leaves(info))
+    assert info.status.dtype == jnp.int32

@@ -13,12 +13,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from harwing_jax import params, presets
-from harwing_jax.analysis import FlutterStatus, critical_point
+from harwing_jax.analysis import critical_point
 from harwing_jax.services.api import flutter, flutter_point
+from harwing_jax.status import Status
 
 from helpers import with_model, with_wing
 
-S = FlutterStatus
+S = Status
 
 
 def _pair(sigma, omega):
@@ -220,7 +221,8 @@ class _RealRoot(eqx.Module):
 def test_divergence_is_not_hidden_by_an_unconfirmed_first_candidate():
     """A parity flip that the determinant does not confirm (a roundoff pair, say) comes
     first; the genuine sign change of det As(U) in a later interval must still be found."""
-    from harwing_jax.analysis.search import CROSSING, NONE, Candidates, refine_determinant
+    from harwing_jax.analysis.brackets import CROSSING, NONE, Candidates
+    from harwing_jax.analysis.determinant import refine_determinant
 
     m = 4
     a = jnp.asarray([1.0, 2.0, 3.0, 4.0])

@@ -1,4 +1,4 @@
-"""Rayleigh-Ritz structure (SPEC 2) against closed-form beam theory and independent numerics.
+"""Rayleigh-Ritz structure (Eq. 1-10) against closed-form beam theory and independent numerics.
 
 References used here and written independently of the library:
 - clamped-free roots of 1 + cos x cosh x = 0 (scipy brentq), with the tabulated values
@@ -63,7 +63,7 @@ def reference_roots(n):
 
 
 def reference_matrices(cfg, n_quad=200):
-    """M and K of SPEC 2 from independent mode shapes and a 200-point Gauss rule."""
+    """M and K of Eq. 10 from independent mode shapes and a 200-point Gauss rule."""
     w, mdl = cfg.wing, cfg.model
     span, b, a, c = w.semispan, w.semichord, w.elastic_axis, w.hinge
     nh, na, nb = mdl.n_bending, mdl.n_torsion, mdl.n_aileron
@@ -353,8 +353,9 @@ def test_stiffness_scaling_scales_frequencies():
 
 
 def test_paper_aileron_is_rigid_body_mode():
-    """SPEC 2 fact 1: with N_beta = 1 the aileron has no structural stiffness, whatever
-    k_beta is; a hinge spring restores it, and its frequency rises with the spring."""
+    """docs/conventions.md §2.1, fact 1: with N_beta = 1 the aileron has no structural
+    stiffness, whatever k_beta is; a hinge spring restores it, and its frequency rises with
+    the spring."""
     cfg = presets.hu_zhou_2007()
     assert cfg.model.n_aileron == 1 and cfg.wing.hinge_stiffness == 0.0
     for kb in (cfg.wing.aileron_stiffness, 1e3 * cfg.wing.aileron_stiffness):
@@ -387,7 +388,8 @@ def test_paper_aileron_is_rigid_body_mode():
 
 
 def reference_modal(M, K, xis, fam):
-    """Independent in-vacuo modes and the family rule of SPEC 2 (most kinetic energy)."""
+    """Independent in-vacuo modes and the family rule of docs/conventions.md §2 (the family
+    with most kinetic energy)."""
     ev, Phi = scipy.linalg.eigh(K, M)  # Phi^T M Phi = I
     ev = np.where(ev > 1e-12 * np.abs(ev).max(), ev, 0.0)
     omega = np.sqrt(ev)

@@ -3,7 +3,6 @@
 from .criteria import OSCILLATORY_TOL as OSCILLATORY_TOL
 from .criteria import is_oscillatory as is_oscillatory
 from .flutter import CriticalPoint as CriticalPoint
-from .flutter import FlutterStatus as FlutterStatus
 from .flutter import critical_point as critical_point
 from .sweep import Sweep as Sweep
 from .sweep import eigen_sweep as eigen_sweep

@@ -1,4 +1,4 @@
-"""Flutter and divergence of a linear system of the airspeed (SPEC 8).
+"""Flutter and divergence of a linear system of the airspeed (docs/conventions.md §8).
 
 This module knows nothing of wings: a *system* is any pytree with a method
 ``state_matrix(speed) -> (n, n)``, such as :class:`~harwing_jax.control.ClosedLoop`.
@@ -20,72 +20,19 @@ SVD and a pair of matrix JVPs and never differentiate through the eigen-solver o
 
 from __future__ import annotations
 
-import enum
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
-from .search import (
-    divergence_candidates,
-    flutter_candidates,
-    geometric,
-    refine,
-    refine_determinant,
-)
+from ..status import RESOLVED_DIGITS, Status, error_if
+from .brackets import divergence_candidates, flutter_candidates, geometric
+from .determinant import refine_determinant
+from .search import refine
 from .spectrum import noise, probe, probes
 
-__all__ = [
-    "DIVERGENCE_MESSAGES",
-    "RESOLVED_DIGITS",
-    "CriticalPoint",
-    "FlutterStatus",
-    "critical_point",
-]
-
-RESOLVED_DIGITS = 8
-"""A crossing is found only if float64 places it to this many significant digits."""
-
-
-class FlutterStatus(enum.IntEnum):
-    """Outcome of a search for a critical speed; :attr:`message` says it in words."""
-
-    FOUND = 0
-    STABLE_IN_RANGE = 1
-    UNSTABLE_AT_MIN = 2
-    NON_FINITE = 3
-    NO_CROSSING = 4
-    UNRESOLVED = 5
-    NOT_CONVERGED = 6
-
-    @property
-    def message(self) -> str:
-        return _MESSAGES[self]
-
-    @property
-    def is_failure(self) -> bool:
-        """A numerical failure, as opposed to an answer such as "stable in range"."""
-        return self in (FlutterStatus.NON_FINITE, FlutterStatus.NOT_CONVERGED)
-
-
-_MESSAGES = {
-    FlutterStatus.FOUND: "found",
-    FlutterStatus.STABLE_IN_RANGE: "no crossing into Re > 0 in the searched speed range",
-    FlutterStatus.UNSTABLE_AT_MIN: "already unstable at the lowest searched speed",
-    FlutterStatus.NON_FINITE: "non-finite eigenvalues in the searched speed range",
-    FlutterStatus.NO_CROSSING: "the largest oscillatory real part jumps through zero without a "
-    "crossing (an unstable real pair turning complex), so no flutter point is defined",
-    FlutterStatus.UNRESOLVED: "float64 eigen-analysis cannot place the crossing to "
-    f"{RESOLVED_DIGITS} digits (the model's time scales span too many decades)",
-    FlutterStatus.NOT_CONVERGED: "the refinement of the crossing did not converge",
-}
-DIVERGENCE_MESSAGES = {
-    **_MESSAGES,
-    FlutterStatus.NO_CROSSING: "a real root passes through zero from above (a static "
-    "instability ending, not starting), so no divergence speed is defined",
-}
+__all__ = ["CriticalPoint", "critical_point"]
 
 
 def _no_grad(tree: PyTree) -> PyTree:
@@ -144,23 +91,23 @@ class CriticalPoint(eqx.Module):
 
     @property
     def found(self) -> Bool[Array, ""]:
-        return self.flutter_status == FlutterStatus.FOUND
+        return self.flutter_status == Status.FOUND
 
 
 def _status(start_unstable, finite, out, lo):
     status = jnp.where(
         out.exhausted,
-        FlutterStatus.STABLE_IN_RANGE,
+        Status.STABLE_IN_RANGE,
         jnp.where(
             out.crossed,
-            jnp.where(out.genuine, FlutterStatus.FOUND, FlutterStatus.NO_CROSSING),
-            FlutterStatus.NOT_CONVERGED,
+            jnp.where(out.genuine, Status.FOUND, Status.NO_CROSSING),
+            Status.NOT_CONVERGED,
         ),
     )
     # A crossing at the lowest speed itself means the system was unstable there.
     at_min = out.genuine & (out.speed <= lo * (1.0 + 1e-12))
-    status = jnp.where(start_unstable | at_min, FlutterStatus.UNSTABLE_AT_MIN, status)
-    return jnp.where(finite, status, FlutterStatus.NON_FINITE)
+    status = jnp.where(start_unstable | at_min, Status.UNSTABLE_AT_MIN, status)
+    return jnp.where(finite, status, Status.NON_FINITE)
 
 
 def critical_point(
@@ -199,9 +146,9 @@ def critical_point(
     resolved = uncertainty <= 10.0 ** (-RESOLVED_DIGITS) * flut.speed
     # A crossing placed too loosely, or a refinement that ran out of steps amid the noise,
     # is beyond what float64 eigen-analysis can resolve.
-    vague = (f_status == FlutterStatus.FOUND) | (f_status == FlutterStatus.NOT_CONVERGED)
-    f_status = jnp.where(vague & ~resolved, FlutterStatus.UNRESOLVED, f_status)
-    found = f_status == FlutterStatus.FOUND
+    vague = (f_status == Status.FOUND) | (f_status == Status.NOT_CONVERGED)
+    f_status = jnp.where(vague & ~resolved, Status.UNRESOLVED, f_status)
+    found = f_status == Status.FOUND
     speed = jnp.where(found, flut.speed, jnp.nan)
     lam = jnp.where(found, flut.eigenvalue, jnp.nan)
     U, omega = _implicit(system, jax.lax.stop_gradient(speed), jax.lax.stop_gradient(lam))
@@ -214,8 +161,8 @@ def critical_point(
     )
     d_status = jnp.where(
         div.exhausted,
-        FlutterStatus.STABLE_IN_RANGE,
-        jnp.where(div.converged, FlutterStatus.FOUND, FlutterStatus.NOT_CONVERGED),
+        Status.STABLE_IN_RANGE,
+        jnp.where(div.converged, Status.FOUND, Status.NOT_CONVERGED),
     )
 
     # The determinant vanishes whichever way the real root passes zero; only an upward
@@ -226,16 +173,12 @@ def critical_point(
         return at_root.rates[k].real > 0
 
     upward = jax.lax.cond(div.converged, direction, lambda u: jnp.array(False), div.speed)
-    d_status = jnp.where(
-        (d_status == FlutterStatus.FOUND) & ~upward, FlutterStatus.NO_CROSSING, d_status
-    )
-    d_status = jnp.where(real_growing, FlutterStatus.UNSTABLE_AT_MIN, d_status)
-    d_status = jnp.where(finite, d_status, FlutterStatus.NON_FINITE)
-    Ud = jnp.where(d_status == FlutterStatus.FOUND, div.speed, jnp.nan)
+    d_status = jnp.where((d_status == Status.FOUND) & ~upward, Status.NO_CROSSING, d_status)
+    d_status = jnp.where(real_growing, Status.UNSTABLE_AT_MIN, d_status)
+    d_status = jnp.where(finite, d_status, Status.NON_FINITE)
+    Ud = jnp.where(d_status == Status.FOUND, div.speed, jnp.nan)
     if throw:
-        U = eqx.error_if(U, ~finite, FlutterStatus.NON_FINITE.message)
-        stuck = f_status == FlutterStatus.NOT_CONVERGED
-        U = eqx.error_if(U, stuck, FlutterStatus.NOT_CONVERGED.message)
+        U = error_if(U, f_status)
     solves = 2 * (n_speeds + flut.probes) + 3 * (flut.probes > 0) + 2 * div.converged
     return CriticalPoint(
         flutter_speed=U,

@@ -1,5 +1,5 @@
 """Reading a run configuration from a preset, a TOML file and ``--set`` strings, and writing
-it back as TOML (SPEC 10).
+it back as TOML (docs/conventions.md §9).
 
 Users describe a run as a named preset, optionally a TOML file that overrides some of its
 keys (``preset = "..."`` at the top of the file names the base), and ``SECTION.KEY=VALUE``

@@ -3,7 +3,7 @@
 Derived from the fields of the parameter Modules and the rules they carry as metadata (see
 :mod:`harwing_jax.rules`), so the key set, the units and the ranges cannot drift from
 :mod:`harwing_jax.params`. A key's TOML name is ``section.field`` unless the field names
-another (``mr.v_max`` is the interface's ``dampers.v_max``, SPEC 10).
+another (``mr.v_max`` is the interface's ``dampers.v_max``, docs/conventions.md §9).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 GRADIENT_SECTIONS = ("wing", "air", "dampers")
-"""TOML sections whose float keys the flutter-speed gradient reports (SPEC 10)."""
+"""TOML sections whose float keys the flutter-speed gradient reports (docs/conventions.md §9)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,7 +131,7 @@ def flat_float_keys(cfg: Any) -> list[str]:
     """Names of every float leaf of the wing, air and dampers sections, in key order.
 
     Arrays give one name per element (``dampers.positions[0]``); this is the key set of the
-    ``gradient`` object that ``harwing flutter --gradient`` reports (SPEC 10).
+    ``gradient`` object that ``harwing flutter --gradient`` reports (docs/conventions.md §9).
     """
     out = []
     for k in keys():

@@ -14,7 +14,7 @@ import jax
 import numpy as np
 
 from ..params import Config
-from ..rules import Real, is_tracer, require_x64
+from ..rules import Real, require_x64
 from .schema import Key, keys
 
 __all__ = ["check_speed_range", "require_x64", "validate"]
@@ -34,8 +34,6 @@ def _check_field(k: Key, cfg: Config) -> Any:
 
 
 def _is_nan(value: Any) -> bool:
-    if is_tracer(value):
-        return False
     try:
         return bool(np.isnan(np.asarray(value, dtype=np.float64)))
     except (TypeError, ValueError):
@@ -43,7 +41,7 @@ def _is_nan(value: Any) -> bool:
 
 
 def _concrete(value: Any) -> float | None:
-    return None if value is None or is_tracer(value) else float(value)
+    return None if value is None else float(value)
 
 
 def _check_model(model) -> None:
@@ -98,7 +96,7 @@ def _check_wing(cfg: Config) -> None:
 def _check_dampers(cfg: Config) -> None:
     positions, sizes = cfg.dampers.positions, cfg.dampers.viscous_size
     span = _concrete(cfg.wing.semispan)
-    if not is_tracer(positions) and span is not None:
+    if span is not None:
         for i, y in enumerate(np.asarray(positions, dtype=np.float64)):
             if not 0 <= y <= span:
                 raise ValueError(
@@ -127,24 +125,38 @@ def check_speed_range(lo: Any, hi: Any) -> tuple[float, float]:
     return lo, hi
 
 
+def _require_concrete(cfg: Config) -> None:
+    try:
+        for x in jax.tree_util.tree_leaves(cfg):
+            np.asarray(x)
+    except jax.errors.JAXTypeError as e:  # a tracer: no value to check
+        raise TypeError(
+            "config: validate checks concrete configurations on the host, but this one holds "
+            "traced values; validate before jax.jit, grad or vmap (the programs under a "
+            "transformation are validation-free)"
+        ) from e
+
+
 def validate(cfg: Config) -> Config:
     """Check every value of ``cfg`` once, in plain Python, before any jitted physics runs.
 
     Raises ValueError with a one-line message that starts with the offending ``section.key``
-    and says what is allowed; returns ``cfg`` unchanged when it is valid. Leaves that are JAX
-    tracers are skipped (there is no value to check under a trace). Also requires float64.
+    and says what is allowed; returns ``cfg`` unchanged when it is valid. Also requires
+    float64. Validation is host-side: a configuration whose values are traced (inside
+    ``jax.jit``, ``grad`` or ``vmap``) is refused with a TypeError; validate first, then
+    transform the programs, which are validation-free.
     """
     require_x64()
     if not isinstance(cfg, Config):
         raise ValueError(f"config: expected a harwing_jax Config, got {type(cfg).__name__}")
     if _passed.get(id(cfg)) is cfg:
         return cfg
+    _require_concrete(cfg)
     for k in keys():
         _check_field(k, cfg)
     _check_model(cfg.model)
     _check_wing(cfg)
     _check_dampers(cfg)
     check_speed_range(cfg.flutter.speed_min, cfg.flutter.speed_max)
-    if not any(is_tracer(x) for x in jax.tree_util.tree_leaves(cfg)):
-        _passed[id(cfg)] = cfg
+    _passed[id(cfg)] = cfg
     return cfg

@@ -1,10 +1,10 @@
 """The interface of a controller: what commands the hinge devices.
 
 A controller reads the plant state X (a full-state law uses it as it is; an output-feedback
-law such as LQG reads ``plant.measurement() @ X``, the sensors of SPEC 7), its own states and,
-if it declares ``reads_moment``, the hinge moments the devices apply (the measured damper
-forces of Dyke's clipped-optimal law). It returns one command per damper, in the unit its
-device expects (V for an MR damper, N m for an ideal actuator).
+law such as LQG reads ``plant.measurement() @ X``, the sensors of docs/conventions.md §7), its
+own states and, if it declares ``reads_moment``, the hinge moments the devices apply (the
+measured damper forces of Dyke's clipped-optimal law). It returns one command per damper, in
+the unit its device expects (V for an MR damper, N m for an ideal actuator).
 
 The linear analysis needs :meth:`linear`, the controller as a linear system from (X, u) to
 the command; the time domain needs :meth:`command` and :meth:`state_rate`.
@@ -35,7 +35,8 @@ class LinearController(eqx.Module):
 
 
 class AbstractController(eqx.Module):
-    """Base class of every controller (none, static gain; LQG and clipped-optimal next)."""
+    """Base class of every controller: :class:`NoControl` and :class:`StaticGain` here,
+    the LQG in :mod:`.lqg`, the MR voltage laws in :mod:`.voltage_controllers`."""
 
     reads_moment: ClassVar[bool]
     """Whether :meth:`command` needs the hinge moments the devices apply."""

@@ -1,12 +1,12 @@
 """LQR and Kalman designs on the aeroelastic plant, the LQG controller, and the passive fit.
 
-The designs of SPEC 7 (paper Eq. 23-26), on the plant at the design airspeed U_d, with the
-damper hinge moments u (N m, trailing edge down) as inputs:
+The designs of docs/conventions.md §7 (paper Eq. 23-26), on the plant at the design airspeed
+U_d, with the damper hinge moments u (N m, trailing edge down) as inputs:
 
 - **LQR**: minimise the integral of X^T Q X + u^T R u with Q = ``state_weight`` times
   blkdiag(K_s, M_s, 0) (twice the structural energy, :meth:`Plant.structural_energy_weight`)
   and R = ``input_weight`` I; u = -K X.
-- **Kalman-Bucy filter**: y = C X + v with the sensors of SPEC 7 (C =
+- **Kalman-Bucy filter**: y = C X + v with the sensors of §7 (C =
   :meth:`Plant.measurement`: tip plunge, tip pitch, aileron at each damper), process noise
   w at the damper inputs, X' = A X + B_D (u + w), with intensities W = ``process_noise`` I and
   V = ``measurement_noise`` I; xhat' = A xhat + B_D u + L (y - C xhat).
@@ -29,12 +29,15 @@ once in the estimator). The modal design costs about (16/48)^3 = 1/27 of the str
 counts because a scheduled design is solved at every probe of a flutter search.
 
 **Failures.** :func:`lqr_design` and :func:`kalman_design` return the gain with its
-:class:`~harwing_jax.control.riccati.CareInfo` and never raise. :meth:`LQG.at_speed` turns
-the gains of a failed design into NaN, so that inside a flutter search the failure shows as a
+:class:`~harwing_jax.control.riccati.CareInfo`, whose ``status`` is ``Status.FOUND`` or
+``Status.DESIGN_FAILED``; a failed design's gain is NaN. :meth:`LQG.at_speed` turns the gains
+of a failed design into NaN, so that inside a flutter search the failure shows as a
 non-finite state matrix (a NON_FINITE status, exit code 3 on the command line) and never as a
 wrong flutter speed. :func:`lqr_gain`, :func:`kalman_gain` and :func:`design_lqg` are the public
-boundary: they check their inputs, run one compiled program and raise a FloatingPointError
-that says which design failed at which speed and why.
+boundary: they check the values a user gives (ValueError naming ``control.<key>``), run one
+compiled program and, with ``throw=True`` (their default), raise at run time
+(``equinox.EquinoxRuntimeError``) with a message that says which design failed and why; with
+``throw=False`` the failed gains come back NaN.
 """
 
 from __future__ import annotations
@@ -52,9 +55,9 @@ from jaxtyping import Array, Bool, Float
 
 from ..model import Plant
 from ..params import Control
-from ..rules import Real, is_tracer, rule_of, unit_of
+from ..rules import Real, is_host_value, rule_of, unit_of
 from .base import AbstractController, LinearController
-from .riccati import CareInfo, kalman, lqr, raise_if_failed
+from .riccati import CareInfo, error_if_failed, kalman, lqr
 
 __all__ = [
     "FixedLQG",
@@ -79,26 +82,39 @@ def design_speed(control: Control, speed: Float[Array, ""]) -> Float[Array, ""]:
 # ------------------------------------------------------------------ traceable designs
 
 
+_LQR_FAILED = "control: the LQR design failed"
+_KALMAN_FAILED = "control: the Kalman filter design failed"
+
+
+def _outcome(gain: Array, info: CareInfo, what: str, throw: bool) -> tuple[Array, CareInfo]:
+    """The gain, NaN if the design failed; with ``throw`` the program raises there instead."""
+    gain = jnp.where(info.ok, gain, jnp.nan)
+    return (error_if_failed(gain, info, what) if throw else gain), info
+
+
 def lqr_design(
-    plant: Plant, speed: Float[Array, ""], control: Control
+    plant: Plant, speed: Float[Array, ""], control: Control, *, throw: bool = False
 ) -> tuple[Float[Array, "n_dampers n_states"], CareInfo]:
-    """The LQR gain K (u = -K X, N m per unit state) at U_d, and the Riccati diagnostics.
-    Never raises at run time; differentiable in the plant, the speed and the weights."""
+    """The LQR gain K (u = -K X, N m per unit state) at U_d, and the Riccati diagnostics
+    (``info.status``). A failed design's gain is NaN; with ``throw`` the program raises at
+    run time instead ("control: the LQR design failed: ..."). Differentiable in the plant,
+    the speed and the weights."""
     A = plant.state_matrix(design_speed(control, speed))
     Q = control.state_weight * plant.structural_energy_weight()
     R = control.input_weight * jnp.eye(plant.n_dampers)
-    return lqr(A, plant.inputs, Q, R)
+    return _outcome(*lqr(A, plant.inputs, Q, R), _LQR_FAILED, throw)
 
 
 def kalman_design(
-    plant: Plant, speed: Float[Array, ""], control: Control
+    plant: Plant, speed: Float[Array, ""], control: Control, *, throw: bool = False
 ) -> tuple[Float[Array, "n_states n_outputs"], CareInfo]:
     """The Kalman-Bucy gain L at U_d (process noise at the damper inputs), and the Riccati
-    diagnostics. Never raises at run time; differentiable like :func:`lqr_design`."""
+    diagnostics; failures as in :func:`lqr_design` ("control: the Kalman filter design
+    failed: ..."). Differentiable like :func:`lqr_design`."""
     A = plant.state_matrix(design_speed(control, speed))
     C = plant.measurement()
     V = control.measurement_noise * jnp.eye(C.shape[0])
-    return kalman(A, C, plant.inputs, control.process_noise, V)
+    return _outcome(*kalman(A, C, plant.inputs, control.process_noise, V), _KALMAN_FAILED, throw)
 
 
 # ------------------------------------------------------------------ controllers
@@ -121,7 +137,7 @@ class FixedLQG(AbstractController):
     model_input: Float[Array, "n_states n_dampers"]
     """B_D of the estimator's model: state rates per N m of hinge moment."""
     model_output: Float[Array, "n_outputs n_states"]
-    """C of the estimator's model: the sensors of SPEC 7."""
+    """C of the estimator's model: the sensors (docs/conventions.md §7)."""
 
     reads_moment: ClassVar[bool] = False
 
@@ -154,7 +170,7 @@ class FixedLQG(AbstractController):
 
 
 class LQG(AbstractController):
-    """The LQG controller of SPEC 7, designed from ``weights`` on the plant it is used with,
+    """The LQG controller (Eq. 23), designed from ``weights`` on the plant it is used with,
     at ``weights.design_speed`` or (unset) at the airspeed of each evaluation.
 
     Scheduled, every method designs it afresh at the speed it is given (two Riccati
@@ -188,11 +204,14 @@ class LQG(AbstractController):
     def n_states(self, plant):
         return plant.n_states
 
-    def design(self, plant: Plant, speed: Float[Array, ""]) -> tuple[FixedLQG, CareInfo, CareInfo]:
-        """(controller, LQR diagnostics, Kalman diagnostics) at ``speed``; never raises: the
-        controller's gains are NaN if either Riccati solve failed."""
-        K, lqr_info = lqr_design(plant, speed, self.weights)
-        L, kalman_info = kalman_design(plant, speed, self.weights)
+    def design(
+        self, plant: Plant, speed: Float[Array, ""], *, throw: bool = False
+    ) -> tuple[FixedLQG, CareInfo, CareInfo]:
+        """(controller, LQR diagnostics, Kalman diagnostics) at ``speed``: the controller's
+        gains are NaN if either Riccati solve failed; with ``throw`` the program raises at
+        run time instead, naming the design that failed."""
+        K, lqr_info = lqr_design(plant, speed, self.weights, throw=throw)
+        L, kalman_info = kalman_design(plant, speed, self.weights, throw=throw)
         ok = lqr_info.ok & kalman_info.ok
         fixed = FixedLQG(
             gain=jnp.where(ok, K, jnp.nan),
@@ -229,17 +248,18 @@ class LQG(AbstractController):
 
 
 def _checked_control(control: Control) -> Control:
-    """ValueError naming ``control.<key>`` and its range; every leaf a float64 array after."""
+    """ValueError naming ``control.<key>`` and its range (host values; JAX arrays are left to
+    the program, where a bad one fails the design); every leaf a float64 array after."""
     if not isinstance(control, Control):
         raise ValueError(f"control: expected a harwing_jax Control, got {type(control).__name__}")
     for f in dataclasses.fields(control):
         value = getattr(control, f.name)
-        if is_tracer(value):
+        if not is_host_value(value):
             continue
         if f.name == "design_speed" and math.isnan(float(np.asarray(value))):
             continue  # NaN: scheduled
         rule_of(f).check(f"control.{f.name}", value, unit_of(f))
-    return jtu.tree_map(lambda x: x if is_tracer(x) else jnp.asarray(x, dtype=float), control)
+    return jtu.tree_map(lambda x: jnp.asarray(x, dtype=float), control)
 
 
 def _checked_speed(plant: Plant, speed) -> Array:
@@ -247,19 +267,11 @@ def _checked_speed(plant: Plant, speed) -> Array:
         raise ValueError(f"plant: expected a harwing_jax Plant, got {type(plant).__name__}")
     if plant.n_dampers < 1:
         raise ValueError("dampers.positions is empty: the design needs at least one damper")
-    # > 0: at U = 0 the lag poles sit at the origin, unweighted, with no stabilising solution.
-    return jnp.asarray(Real(gt=0).check("speed", speed, "m/s"), dtype=float)
-
-
-def _where(control: Control, speed: Array) -> str:
-    if is_tracer(speed) or is_tracer(control.design_speed):
-        return ""
-    return f" at {float(design_speed(control, speed)):.6g} m/s"
-
-
-def _poisoned(gain: Array, info: CareInfo) -> Array:
-    # Under a user's trace nothing can raise: a failed design must not pass for a good one.
-    return jnp.where(info.ok, gain, jnp.nan)
+    if is_host_value(speed):
+        # > 0: at U = 0 the lag poles sit at the origin, unweighted, with no stabilising
+        # solution.
+        Real(gt=0).check("speed", speed, "m/s")
+    return jnp.asarray(speed, dtype=float)
 
 
 _lqr_design = eqx.filter_jit(lqr_design)
@@ -267,44 +279,43 @@ _kalman_design = eqx.filter_jit(kalman_design)
 
 
 def lqr_gain(
-    plant: Plant, speed: Float[Array, ""], control: Control
+    plant: Plant, speed: Float[Array, ""], control: Control, *, throw: bool = True
 ) -> Float[Array, "n_dampers n_states"]:
-    """The LQR gain K (u = -K X) of SPEC 7 at ``control.design_speed``, or at ``speed`` (m/s)
-    when that is unset. FloatingPointError if the Riccati equation has no stabilising
-    solution (NaN gains instead, under a trace)."""
+    """The LQR gain K (u = -K X; docs/conventions.md §7) at ``control.design_speed``, or at
+    ``speed`` (m/s) when that is unset.
+
+    If the Riccati equation has no stabilising solution: with ``throw`` (the default) an
+    ``equinox.EquinoxRuntimeError`` "control: the LQR design failed: <why>" at run time;
+    without, NaN gains (:func:`lqr_design` gives the status with them)."""
     control = _checked_control(control)
     speed = _checked_speed(plant, speed)
-    K, info = _lqr_design(plant, speed, control)
-    raise_if_failed(info, f"control: the LQR design{_where(control, speed)} failed")
-    return _poisoned(K, info)
+    return _lqr_design(plant, speed, control, throw=throw)[0]
 
 
 def kalman_gain(
-    plant: Plant, speed: Float[Array, ""], control: Control
+    plant: Plant, speed: Float[Array, ""], control: Control, *, throw: bool = True
 ) -> Float[Array, "n_states n_outputs"]:
-    """The Kalman-Bucy gain L of SPEC 7 at the design speed (see :func:`lqr_gain`)."""
+    """The Kalman-Bucy gain L (docs/conventions.md §7) at the design speed; failures as in
+    :func:`lqr_gain` ("control: the Kalman filter design failed: <why>")."""
     control = _checked_control(control)
     speed = _checked_speed(plant, speed)
-    L, info = _kalman_design(plant, speed, control)
-    raise_if_failed(info, f"control: the Kalman filter design{_where(control, speed)} failed")
-    return _poisoned(L, info)
+    return _kalman_design(plant, speed, control, throw=throw)[0]
 
 
 @eqx.filter_jit
-def _lqg_design(plant, speed, control):
-    return LQG(weights=control).design(plant, speed)
+def _lqg_design(plant, speed, control, throw):
+    return LQG(weights=control).design(plant, speed, throw=throw)[0]
 
 
-def design_lqg(plant: Plant, speed: Float[Array, ""], control: Control) -> FixedLQG:
-    """The LQG controller of SPEC 7 designed at the design speed (see :func:`lqr_gain`), as a
-    :class:`FixedLQG`; FloatingPointError naming the design that failed."""
+def design_lqg(
+    plant: Plant, speed: Float[Array, ""], control: Control, *, throw: bool = True
+) -> FixedLQG:
+    """The LQG controller (Eq. 23) designed at the design speed, as a :class:`FixedLQG`;
+    failures as in :func:`lqr_gain`, the message naming the design that failed (NaN gains
+    with ``throw=False``; :meth:`LQG.design` gives both statuses with them)."""
     control = _checked_control(control)
     speed = _checked_speed(plant, speed)
-    fixed, lqr_info, kalman_info = _lqg_design(plant, speed, control)
-    at = _where(control, speed)
-    raise_if_failed(lqr_info, f"control: the LQR design{at} failed")
-    raise_if_failed(kalman_info, f"control: the Kalman filter design{at} failed")
-    return fixed
+    return _lqg_design(plant, speed, control, throw)
 
 
 # ------------------------------------------------------------------ Eq. 26
@@ -325,7 +336,7 @@ class ViscousFit(eqx.Module):
 
 
 def fit_viscous(plant: Plant, gain: Float[Array, "n_dampers n_states"]) -> ViscousFit:
-    """Viscous damper sizes C_D minimising ||K - diag(C_D) R_D||_F^2 (Eq. 26, SPEC 7).
+    """Viscous damper sizes C_D minimising ||K - diag(C_D) R_D||_F^2 (Eq. 26).
 
     A passive damper j applies u_j = -C_Dj beta_dot(y_Dj) = -C_Dj (R_D X)_j, with R_D =
     :meth:`Plant.damper_rate` (Eq. 25's selector read modally), so its gain row is C_Dj times

@@ -1,4 +1,4 @@
-"""The names of the interface's control schemes (SPEC 10) and the objects they stand for.
+"""The interface's control scheme names (docs/conventions.md §9) and the objects they stand for.
 
 This is the one place where ``--control NAME`` or a TOML string becomes an
 :class:`~harwing_jax.control.schemes.AbstractScheme`; it sits above both the linear schemes
@@ -24,10 +24,10 @@ SCHEMES: tuple[type[AbstractScheme], ...] = (
 """Every scheme of the interface, in the order the interface lists them."""
 
 SCHEME_NAMES: tuple[str, ...] = tuple(s.name for s in SCHEMES)
-"""Every name of SPEC 10."""
+"""Every name ``--control`` accepts (docs/conventions.md §7)."""
 
 NONLINEAR_NAMES: tuple[str, ...] = tuple(s.name for s in SCHEMES if not s.linear)
-"""Schemes without a state matrix: their flutter speed comes from runs (SPEC 8)."""
+"""Schemes without a state matrix: their flutter speed comes from runs (docs/conventions.md §8)."""
 
 _BY_NAME = {s.name: s for s in SCHEMES}
 

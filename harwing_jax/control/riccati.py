@@ -49,13 +49,14 @@ solved through ``lax.custom_linear_solve`` with an explicit transposed solve, so
 reverse mode, vmap and higher derivatives all work and the iterations are never
 differentiated.
 
-**Failures.** Shapes, ranks and (where the values are concrete) non-finite data,
-non-symmetric Q or R and a non-positive-definite R raise ValueError in Python before
-anything is traced. A numerical failure (no stabilising solution, Hamiltonian eigenvalues
-on or near the imaginary axis, no convergence) never raises inside jit: every solver
-returns a :class:`CareInfo` whose ``ok`` flag says whether the solution can be trusted, and
-:func:`raise_if_failed` turns a concrete failed one into a plain-worded FloatingPointError
-at the public boundary.
+**Failures.** Shapes and ranks raise ValueError in Python before anything is traced, and so
+do non-finite data, a non-symmetric Q or R and a non-positive-definite R when they are given
+as host values (NumPy arrays or Python numbers; JAX arrays are the caller's, and a bad one
+shows as a failed solve). A numerical failure (no stabilising solution, Hamiltonian
+eigenvalues on or near the imaginary axis, no convergence) never raises inside the solvers:
+each returns a :class:`CareInfo` whose ``status`` is ``Status.FOUND`` or
+``Status.DESIGN_FAILED``, and :func:`error_if_failed` makes a program raise at run time
+(``equinox.error_if``) with a message naming the design and the reason.
 
 **Limits.** :func:`solve_lyapunov` needs a Hurwitz A. The cost is about a dozen inversions
 of a 2n x 2n matrix: fine for n up to a few hundred, not a large-scale (low-rank) method.
@@ -64,7 +65,6 @@ of a 2n x 2n matrix: fine for n up to a few hundred, not a large-scale (low-rank
 from __future__ import annotations
 
 import functools
-import math
 
 import equinox as eqx
 import jax
@@ -72,29 +72,42 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 from jax import lax
-from jaxtyping import Array, ArrayLike, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree
 
+from ..rules import is_host_value
+from ..status import Status
 from .sign_function import (
-    _balance_hamiltonian,
-    _balance_matrix,
-    _hamiltonian_sign,
-    _lyap_sign,
-    _lyap_tol,
-    _lyapunov,
-    _sym,
+    balance_hamiltonian,
+    balance_matrix,
+    hamiltonian_sign,
+    lyapunov_sign,
+    lyapunov_solve,
+    lyapunov_tol,
+    symmetric,
 )
 
 __all__ = [
     "CareInfo",
+    "error_if_failed",
     "kalman",
     "lqr",
-    "raise_if_failed",
     "solve_care",
     "solve_lyapunov",
 ]
 
 _NEWTON_MAX_ITER = 6
 _STABILITY_TOL = 1e-6
+
+
+# Why a solve failed, by :func:`_reason`'s index.
+_REASONS = (
+    "no stabilising solution was found: the solve gave non-finite values (an unstable mode "
+    "the inputs cannot reach, or singular or overflowing data)",
+    "no stabilising solution was found: the closed loop it gives is not stable (an unstable "
+    "mode the inputs cannot reach, or one the weights do not see)",
+    "the iteration did not converge: the Hamiltonian has eigenvalues on or near the "
+    "imaginary axis",
+)
 
 
 class CareInfo(eqx.Module):
@@ -110,54 +123,48 @@ class CareInfo(eqx.Module):
     stability_error: Float[Array, ""]
     """||sign(Ac) + I||_1 from the last Lyapunov solve: about 0 exactly when the closed loop
     Ac = A - G X is Hurwitz."""
-    ok: Bool[Array, ""]
-    """X is finite, the residual is at most sqrt(eps) and the closed loop is Hurwitz."""
+    status: Int[Array, ""]
+    """``Status.FOUND`` when X is finite, the residual is at most sqrt(eps) and the closed
+    loop is Hurwitz; ``Status.DESIGN_FAILED`` otherwise."""
+
+    @property
+    def ok(self) -> Bool[Array, ""]:
+        """The solve succeeded (``status == Status.FOUND``)."""
+        return self.status == Status.FOUND
 
     def failure(self) -> str | None:
-        """Why a concrete solve failed, in words; None when it succeeded."""
+        """Why a solve failed, in words, read on the host; None when it succeeded."""
         if bool(np.all(np.asarray(self.ok))):
             return None
-        residual = float(np.max(np.asarray(self.residual)))
-        stability = float(np.max(np.asarray(self.stability_error)))
-        if not (math.isfinite(residual) and math.isfinite(stability)):
-            return (
-                "no stabilising solution was found: the solve gave non-finite values (an "
-                "unstable mode the inputs cannot reach, or singular or overflowing data)"
-            )
-        if stability > _STABILITY_TOL:
-            return (
-                "no stabilising solution was found: the closed loop it gives is not stable "
-                "(an unstable mode the inputs cannot reach, or one the weights do not see)"
-            )
-        return (
-            f"the iteration did not converge (residual {residual:.1e}): the Hamiltonian has "
-            "eigenvalues on or near the imaginary axis"
-        )
+        reason = _REASONS[int(np.max(np.asarray(_reason(self))))]
+        if reason == _REASONS[2]:
+            residual = float(np.max(np.asarray(self.residual)))
+            reason = reason.replace("converge:", f"converge (residual {residual:.1e}):")
+        return reason
 
 
-def raise_if_failed(info: CareInfo, what: str) -> None:
-    """FloatingPointError naming ``what`` if a concrete solve failed; nothing under a trace
-    (there the caller reads ``info.ok``)."""
-    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(info)):
-        return
-    reason = info.failure()
-    if reason is not None:
-        raise FloatingPointError(f"{what}: {reason}")
+def _reason(info: CareInfo) -> Int[Array, ""]:
+    """Index into ``_REASONS`` of why ``info``'s solve failed (meaningful only if it did)."""
+    finite = jnp.isfinite(info.residual) & jnp.isfinite(info.stability_error)
+    return jnp.where(~finite, 0, jnp.where(info.stability_error > _STABILITY_TOL, 1, 2))
+
+
+def error_if_failed(x: PyTree, info: CareInfo, what: str) -> PyTree:
+    """``x``, raising at run time (``equinox.EquinoxRuntimeError`` under ``eqx.filter_jit``)
+    if ``info``'s solve failed, with the message ``"{what}: {reason}"``. ``what`` is static
+    (e.g. ``"control: the LQR design failed"``). Works under jit and vmap."""
+    # Under vmap equinox raises the largest index of the batch: 0 for the good members.
+    index = jnp.where(info.ok, 0, _reason(info))
+    return eqx.branched_error_if(x, ~info.ok, index, [f"{what}: {r}" for r in _REASONS])
 
 
 # ------------------------------------------------------------------ validation (Python)
 
 
-def _concrete(x) -> np.ndarray | None:
-    """The value of x as NumPy if it is known at trace time, else None."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
-def _as_float_matrix(x, name: str, fn: str) -> Array:
-    x = jnp.asarray(x)
+def _as_float_matrix(x, name: str, fn: str) -> Array | np.ndarray:
+    """x as a 2-D real array: NumPy if it was given on the host (its values are then
+    checked), else a JAX array (not read back: a bad value shows as a failed solve)."""
+    x = np.asarray(x) if is_host_value(x) else jnp.asarray(x)
     if jnp.issubdtype(x.dtype, jnp.complexfloating):
         raise ValueError(f"{fn}: {name} must be real, got dtype {x.dtype}")
     if x.ndim != 2:
@@ -166,15 +173,14 @@ def _as_float_matrix(x, name: str, fn: str) -> Array:
 
 
 def _check_finite(x, name: str, fn: str) -> None:
-    xv = _concrete(x)
-    if xv is not None and not np.all(np.isfinite(xv)):
+    if isinstance(x, np.ndarray) and not np.all(np.isfinite(x)):
         raise ValueError(f"{fn}: {name} contains non-finite values")
 
 
 def _check_sym(x, name: str, fn: str, pd: bool) -> None:
-    xv = _concrete(x)
-    if xv is None:
+    if not isinstance(x, np.ndarray):
         return
+    xv = x.astype(np.float64)
     if not np.all(np.isfinite(xv)):
         raise ValueError(f"{fn}: {name} contains non-finite values")
     scale = max(float(np.max(np.abs(xv), initial=0.0)), np.finfo(np.float64).tiny)
@@ -218,7 +224,7 @@ def _validate_care(A, B, Q, R, fn: str, names=("A", "B", "Q", "R")):
     _check_sym(Q, nQ, fn, pd=False)
     _check_sym(R, nR, fn, pd=True)
     dt = _common_dtype(A, B, Q, R)
-    return tuple(x.astype(dt) for x in (A, B, Q, R))
+    return tuple(jnp.asarray(x, dtype=dt) for x in (A, B, Q, R))
 
 
 def solve_lyapunov(
@@ -241,9 +247,9 @@ def solve_lyapunov(
     _check_finite(A, "A", fn)
     _check_finite(Q, "Q", fn)
     dt = _common_dtype(A, Q)
-    A, Q = A.astype(dt), Q.astype(dt)
-    d = _balance_matrix(lax.stop_gradient(A)) if balance else jnp.ones((n,), dt)
-    return _lyapunov(A, Q, d)
+    A, Q = jnp.asarray(A, dtype=dt), jnp.asarray(Q, dtype=dt)
+    d = balance_matrix(lax.stop_gradient(A)) if balance else jnp.ones((n,), dt)
+    return lyapunov_solve(A, Q, d)
 
 
 # ------------------------------------------------------------------ CARE
@@ -264,22 +270,22 @@ def _care_impl(A, B, Q, R, balance: bool):
     dt = A.dtype
     eps = jnp.finfo(dt).eps
     G = _gram(B, R)
-    d = _balance_hamiltonian(A, G, Q) if balance else jnp.ones((n,), dt)
+    d = balance_hamiltonian(A, G, Q) if balance else jnp.ones((n,), dt)
     As = d[:, None] * A / d[None, :]
     Gs = d[:, None] * G * d[None, :]
     Qs = Q / (d[:, None] * d[None, :])
 
     # A loose tolerance suffices: Newton-Kleinman below supplies the last digits.
-    Z, n_sign = _hamiltonian_sign(jnp.block([[As, -Gs], [-Qs, -As.T]]), tol=float(1e4 * eps))
+    Z, n_sign = hamiltonian_sign(jnp.block([[As, -Gs], [-Qs, -As.T]]), tol=float(1e4 * eps))
     # The stable invariant subspace [I; X] is the kernel of sign(H) + I:
     # [Z12; Z22 + I] X = -[Z11 + I; Z21], a 2n x n least-squares problem (QR).
     eye = jnp.eye(n, dtype=dt)
     M = jnp.concatenate([Z[:n, n:], Z[n:, n:] + eye], axis=0)
     rhs = -jnp.concatenate([Z[:n, :n] + eye, Z[n:, :n]], axis=0)
     Qm, Rm = jnp.linalg.qr(M)
-    Xs = _sym(jsl.solve_triangular(Rm, Qm.T @ rhs, lower=False))
+    Xs = symmetric(jsl.solve_triangular(Rm, Qm.T @ rhs, lower=False))
 
-    lyap_tol = _lyap_tol(dt)
+    lyap_tol = lyapunov_tol(dt)
 
     def cond(s):
         _, k, step, step_prev, _ = s
@@ -290,8 +296,8 @@ def _care_impl(A, B, Q, R, balance: bool):
 
     def body(s):
         X, k, step_prev, _, _ = s
-        D, _, serr = _lyap_sign(As - Gs @ X, _sym(_residual(As, Gs, Qs, X)), lyap_tol)
-        Xn = X + _sym(D)
+        D, _, serr = lyapunov_sign(As - Gs @ X, symmetric(_residual(As, Gs, Qs, X)), lyap_tol)
+        Xn = X + symmetric(D)
         return Xn, k + 1, jnp.linalg.norm(D) / jnp.linalg.norm(Xn), step_prev, serr
 
     big = jnp.array(jnp.finfo(dt).max, dt)
@@ -302,11 +308,12 @@ def _care_impl(A, B, Q, R, balance: bool):
     nX = jnp.linalg.norm(Xs)
     denom = jnp.linalg.norm(Qs) + 2 * jnp.linalg.norm(As) * nX + jnp.linalg.norm(Gs) * nX**2
     res = jnp.linalg.norm(_residual(As, Gs, Qs, Xs)) / jnp.where(denom > 0, denom, 1.0)
-    X = _sym(d[:, None] * Xs * d[None, :])
+    X = symmetric(d[:, None] * Xs * d[None, :])
     ok = jnp.all(jnp.isfinite(X)) & (res <= jnp.sqrt(eps)) & (serr <= _STABILITY_TOL)
+    status = jnp.where(ok, Status.FOUND, Status.DESIGN_FAILED)
     # The diagnostics travel as one float vector with a zero tangent; d comes back so the
     # tangent's Lyapunov solves reuse the balancing.
-    info = jnp.stack([n_sign.astype(dt), n_newton.astype(dt), res, serr, ok.astype(dt)])
+    info = jnp.stack([n_sign.astype(dt), n_newton.astype(dt), res, serr, status.astype(dt)])
     return X, info, d
 
 
@@ -325,7 +332,7 @@ def _care_jvp(balance, primals, tangents):
     Ac = A - B @ K
     # The residual's derivative, X dG X written with K so that G is never formed.
     E = dA.T @ X + X @ dA - (X @ dB @ K + K.T @ dB.T @ X - K.T @ dR @ K) + dQ
-    dX = _sym(_lyapunov(Ac, _sym(E), lax.stop_gradient(d)))
+    dX = symmetric(lyapunov_solve(Ac, symmetric(E), lax.stop_gradient(d)))
     return (X, info, d), (dX, jnp.zeros_like(info), jnp.zeros_like(d))
 
 
@@ -335,7 +342,7 @@ def _unpack(info: Array) -> CareInfo:
         newton_iterations=info[..., 1].astype(jnp.int32),
         residual=info[..., 2],
         stability_error=info[..., 3],
-        ok=info[..., 4] > 0.5,
+        status=jnp.round(info[..., 4]).astype(jnp.int32),
     )
 
 
@@ -351,11 +358,12 @@ def solve_care(
 
     Needs (A, B) stabilisable, no mode of A on the imaginary axis that Q does not see, R
     symmetric positive definite and Q symmetric; A may be unstable (above the flutter
-    speed). Never raises at run time: X is returned whatever happened and ``info.ok`` says
-    whether to trust it. Differentiable in every argument (implicit function theorem).
+    speed). Never raises at run time: X is returned whatever happened and ``info.status``
+    (``info.ok``) says whether to trust it. Differentiable in every argument (implicit
+    function theorem).
     """
     A, B, Q, R = _validate_care(A, B, Q, R, "solve_care")
-    X, info, _ = _care(A, B, _sym(Q), _sym(R), balance)
+    X, info, _ = _care(A, B, symmetric(Q), symmetric(R), balance)
     return X, _unpack(info)
 
 
@@ -370,8 +378,8 @@ def lqr(
     """The LQR gain K = R^-1 B^T X for u = -K x (X from :func:`solve_care`), with the
     solve's diagnostics."""
     A, B, Q, R = _validate_care(A, B, Q, R, "lqr")
-    X, info, _ = _care(A, B, _sym(Q), _sym(R), balance)  # validated once, above
-    return jnp.linalg.solve(_sym(R), B.T @ X), _unpack(info)
+    X, info, _ = _care(A, B, symmetric(Q), symmetric(R), balance)  # validated once, above
+    return jnp.linalg.solve(symmetric(R), B.T @ X), _unpack(info)
 
 
 def kalman(
@@ -401,9 +409,9 @@ def kalman(
     if G.shape[0] != n:
         raise ValueError(f"{fn}: G must have {n} rows to match A, got shape {G.shape}")
     q = G.shape[1]
-    W = jnp.asarray(W)
+    W = np.asarray(W) if is_host_value(W) else jnp.asarray(W)
     if W.ndim == 0:
-        W = W * jnp.eye(q, dtype=_common_dtype(W, G))
+        W = W * np.eye(q, dtype=_common_dtype(W, G))
     W = _as_float_matrix(W, "W", fn)
     if W.shape != (q, q):
         raise ValueError(f"{fn}: W must be a scalar or have shape {(q, q)}, got {W.shape}")
@@ -413,7 +421,7 @@ def kalman(
     if V.shape != (p, p):
         raise ValueError(f"{fn}: V must have shape {(p, p)} (rows of C), got {V.shape}")
     At, Ct, Qd, V = _validate_care(
-        A.T, C.T, G @ _sym(W) @ G.T, V, fn, names=("A^T", "C^T", "G W G^T", "V")
+        A.T, C.T, G @ symmetric(W) @ G.T, V, fn, names=("A^T", "C^T", "G W G^T", "V")
     )
-    P, info, _ = _care(At, Ct, _sym(Qd), _sym(V), balance)  # validated once, above
-    return P @ jnp.linalg.solve(_sym(V), Ct.T).T, _unpack(info)
+    P, info, _ = _care(At, Ct, symmetric(Qd), symmetric(V), balance)  # validated once, above
+    return P @ jnp.linalg.solve(symmetric(V), Ct.T).T, _unpack(info)

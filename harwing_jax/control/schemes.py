@@ -1,4 +1,4 @@
-"""The control schemes of the interface (SPEC 10), as objects.
+"""The control schemes of the interface (docs/conventions.md §7, §9), as objects.
 
 A scheme says which device sits at the damper stations and which controller commands it,
 both built from the run's :class:`~harwing_jax.params.Parameters`. The names the command line
@@ -33,7 +33,8 @@ class AbstractScheme(eqx.Module):
     """Whether it needs an aileron and at least one damper station."""
     linear: ClassVar[bool] = True
     """Whether its closed loop has a state matrix (flutter from eigenvalues); a nonlinear
-    scheme's flutter speed comes from the growth rate of time-domain runs (SPEC 8)."""
+    scheme's flutter speed comes from the growth rate of time-domain runs
+    (docs/conventions.md §8)."""
 
     def check(self, parameters: Parameters) -> None:
         """ValueError naming the key when the scheme cannot act on ``parameters``."""
@@ -82,7 +83,7 @@ class Passive(AbstractScheme):
 
 class Active(AbstractScheme):
     """Ideal actuators at the damper stations, commanded by the LQG controller of
-    ``parameters.control`` (SPEC 7): the upper bound for any device there.
+    ``parameters.control`` (docs/conventions.md §7): the upper bound for any device there.
 
     The controller is designed on the plant the loop is built around, scheduled on the
     airspeed unless ``control.design_speed`` is set; its estimator adds one copy of the
@@ -104,9 +105,7 @@ class Active(AbstractScheme):
         )
 
 
-def build_loop(
-    parameters: Parameters, control: AbstractScheme, lag: str = "strips"
-) -> ClosedLoop:
+def build_loop(parameters: Parameters, scheme: AbstractScheme, lag: str = "strips") -> ClosedLoop:
     """Assemble the plant of ``parameters`` (lag states of the given realization, see
-    :mod:`harwing_jax.model.aeroelastic`) and close it with ``control``."""
-    return control.build(parameters, assemble(parameters, lag))
+    :mod:`harwing_jax.model.aeroelastic`) and close it with ``scheme``."""
+    return scheme.build(parameters, assemble(parameters, lag))

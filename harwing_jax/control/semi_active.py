@@ -2,7 +2,7 @@
 at v_max (the passive-MR baselines any semi-active law must beat, Dyke et al. 1996).
 
 They are nonlinear (Bouc-Wen hysteresis, a switching law), so they have no state matrix:
-their flutter speed comes from the growth rate of time-domain runs (SPEC 8).
+their flutter speed comes from the growth rate of time-domain runs (docs/conventions.md §8).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import jax.numpy as jnp
 from ..devices.mr_damper import MRHingeDamper
 from ..model import plant_states
 from .loop import ClosedLoop
-from .schemes import AbstractScheme
 from .lqg import LQG
+from .schemes import AbstractScheme
 from .voltage_controllers import ClippedOptimal, ConstantVoltage
 
 __all__ = ["Clipped", "MROff", "MROn"]

@@ -22,7 +22,18 @@ BALANCE_MAX_ITER = 40
 SCALING_OFF_BELOW = 1e-2
 
 
-def _sym(x: Array) -> Array:
+__all__ = [
+    "balance_hamiltonian",
+    "balance_matrix",
+    "hamiltonian_sign",
+    "lyapunov_sign",
+    "lyapunov_solve",
+    "lyapunov_tol",
+    "symmetric",
+]
+
+
+def symmetric(x: Array) -> Array:
     return 0.5 * (x + jnp.swapaxes(x, -1, -2))
 
 
@@ -63,7 +74,7 @@ def _offdiag_norms(M: Array):
     return jnp.sum(M2, axis=1) - d, jnp.sum(M2, axis=0) - d
 
 
-def _balance_hamiltonian(A: Array, G: Array, Q: Array) -> Array:
+def balance_hamiltonian(A: Array, G: Array, Q: Array) -> Array:
     """d of the symplectic scaling diag(d, 1/d) of H = [[A, -G], [-Q, -A^T]]: row i and
     column n+i of H scale with d_i (they hold A[i, :] and G[i, :]), column i and row n+i
     with 1/d_i (A[:, i] and Q[:, i])."""
@@ -78,7 +89,7 @@ def _balance_hamiltonian(A: Array, G: Array, Q: Array) -> Array:
     return jnp.exp2(_osborne(rc, A.shape[0], A.dtype))
 
 
-def _balance_matrix(A: Array) -> Array:
+def balance_matrix(A: Array) -> Array:
     """d such that D A D^-1 is (roughly) balanced."""
 
     def rc(d):
@@ -112,7 +123,7 @@ def _continue(k, delta, delta_prev, tol):
     return (k < SIGN_MAX_ITER) & (delta > tol) & ~stagnated & jnp.isfinite(delta)
 
 
-def _hamiltonian_sign(H: Array, tol: float):
+def hamiltonian_sign(H: Array, tol: float):
     """sign(H) of a Hamiltonian H by the scaled Newton iteration Z <- (cZ + (cZ)^-1)/2, the
     Hamiltonian structure (J Z symmetric) restored each step so rounding cannot drift it."""
     n = H.shape[0] // 2
@@ -120,7 +131,7 @@ def _hamiltonian_sign(H: Array, tol: float):
     def restore(Z):
         Z11, Z12, Z21, Z22 = Z[:n, :n], Z[:n, n:], Z[n:, :n], Z[n:, n:]
         Y11 = 0.5 * (Z11 - Z22.T)
-        return jnp.block([[Y11, _sym(Z12)], [_sym(Z21), -Y11.T]])
+        return jnp.block([[Y11, symmetric(Z12)], [symmetric(Z21), -Y11.T]])
 
     def cond(s):
         _, k, delta, delta_prev = s
@@ -137,7 +148,7 @@ def _hamiltonian_sign(H: Array, tol: float):
     return Z, k
 
 
-def _lyap_sign(A: Array, Q: Array, tol: float):
+def lyapunov_sign(A: Array, Q: Array, tol: float):
     """A^T X + X A + Q = 0 (A Hurwitz) by the coupled sign iteration
     A <- (cA + (cA)^-1)/2, Q <- (cQ + A^-T Q A^-1 / c)/2, so that A -> -I and Q -> 2X: the
     Newton sign iteration of [[A^T, Q], [0, -A]] written blockwise, one n x n LU a step.
@@ -160,7 +171,7 @@ def _lyap_sign(A: Array, Q: Array, tol: float):
     return 0.5 * Qf, k, _norm1(Af + eye)
 
 
-def _lyap_tol(dtype) -> float:
+def lyapunov_tol(dtype) -> float:
     return float(64 * jnp.finfo(dtype).eps)
 
 
@@ -170,11 +181,11 @@ def _lyap_tol(dtype) -> float:
 def _lyap_solve_scaled(A: Array, Q: Array, d: Array) -> Array:
     # A^T X + X A + Q = 0 with X = D Xs D, As = D A D^-1, Qs = D^-1 Q D^-1.
     As = d[:, None] * A / d[None, :]
-    Xs, _, _ = _lyap_sign(As, Q / (d[:, None] * d[None, :]), _lyap_tol(A.dtype))
+    Xs, _, _ = lyapunov_sign(As, Q / (d[:, None] * d[None, :]), lyapunov_tol(A.dtype))
     return d[:, None] * Xs * d[None, :]
 
 
-def _lyapunov(A: Array, Q: Array, d: Array) -> Array:
+def lyapunov_solve(A: Array, Q: Array, d: Array) -> Array:
     """Differentiable solve of A^T X + X A + Q = 0 in the coordinates D A D^-1, with d a
     fixed (not differentiated) balancing of A. If D A D^-1 is balanced so is D^-1 A^T D,
     so the transposed solve reverse mode needs reuses 1/d."""

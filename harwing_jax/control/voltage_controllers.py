@@ -1,9 +1,9 @@
 """Voltage laws for MR dampers: Dyke's clipped-optimal law and a constant voltage.
 
-Clipped-optimal (Dyke et al. 1996; Eq. 24, SPEC 7): each damper's voltage is switched to
-``v_max`` when its measured hinge moment f_j and the LQG's desired moment f_cj satisfy
-(f_cj - f_j) f_j > 0, i.e. when the damper should push harder in the direction it already
-pushes, and to zero otherwise. The hard Heaviside is the reported law; a smoothed one,
+Clipped-optimal (Dyke et al. 1996; Eq. 24, docs/conventions.md §7): each damper's voltage is
+switched to ``v_max`` when its measured hinge moment f_j and the LQG's desired moment f_cj
+satisfy (f_cj - f_j) f_j > 0, i.e. when the damper should push harder in the direction it
+already pushes, and to zero otherwise. The hard Heaviside is the reported law; a smoothed one,
 H_w(s) = (1 + tanh(s / w)) / 2 with an explicit width w in (N m)^2, gives gradients.
 
 A digital controller evaluates the law at sample instants and holds the voltage in between;

@@ -1,4 +1,5 @@
-"""Calibration of the wing's stiffness scale to a target flutter speed (SPEC 5).
+"""Calibration of the wing's stiffness scale to a target flutter speed (docs/conventions.md
+§5; the README's "Table 1 finding").
 
 Newton on log U_f(log F) = log target, with the exact implicit derivative of the flutter
 speed. For this model U_f is exactly proportional to sqrt(F) (no time scale but sqrt(K/M) and
@@ -12,34 +13,31 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
-from ..analysis import critical_point
-from ..control import AbstractScheme, build_loop
-from ..model import compact_lag
+from ..control import AbstractScheme
 from ..params import Parameters, scale_stiffness
+from ..programs import SearchRange, flutter_point
+from ..status import Status
 
 __all__ = ["calibrate_stiffness"]
 
 
 def calibrate_stiffness(
     parameters: Parameters,
-    control: AbstractScheme,
+    scheme: AbstractScheme,
     target_speed: Float[Array, ""],
     factor_guess: Float[Array, ""],
-    speed_min: Float[Array, ""],
-    speed_max: Float[Array, ""],
-    n_speeds: int,
-) -> tuple[Float[Array, ""], optx.RESULTS, Int[Array, ""]]:
-    """(F, Newton's result, steps): the stiffness factor that puts the flutter speed of
-    ``parameters`` closed by ``control`` at ``target_speed`` (m/s). The search range of the
-    unscaled wing, [speed_min, speed_max], follows the flutter point by sqrt(F)."""
+    search: SearchRange,
+) -> tuple[Float[Array, ""], Int[Array, ""], Int[Array, ""]]:
+    """(F, status, Newton steps): the stiffness factor that puts the flutter speed of
+    ``parameters`` closed by ``scheme`` at ``target_speed`` (m/s); the status is FOUND or
+    NOT_CONVERGED. The search range of the unscaled wing follows the flutter point by
+    sqrt(F)."""
 
     def residual(log_f, _):
         s = jnp.exp(0.5 * log_f)
-        system = build_loop(
-            scale_stiffness(parameters, s**2), control, compact_lag(parameters.model)
-        )
-        cp = critical_point(system, speed_min * s, speed_max * s, n_speeds)
-        return jnp.log(cp.flutter_speed) - jnp.log(target_speed)
+        scaled = SearchRange(search.speed_min * s, search.speed_max * s, search.n_speeds)
+        point = flutter_point(scale_stiffness(parameters, s**2), scheme, scaled)
+        return jnp.log(point.flutter_speed) - jnp.log(target_speed)
 
     sol = optx.root_find(
         residual,
@@ -48,4 +46,6 @@ def calibrate_stiffness(
         max_steps=20,
         throw=False,
     )
-    return jnp.exp(sol.value), sol.result, sol.stats["num_steps"]
+    converged = sol.result == optx.RESULTS.successful
+    status = jnp.where(converged, Status.FOUND, Status.NOT_CONVERGED)
+    return jnp.exp(sol.value), status, sol.stats["num_steps"]

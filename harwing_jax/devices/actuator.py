@@ -1,8 +1,9 @@
 """An ideal hinge actuator: it applies the commanded hinge moment, exactly and at once.
 
-The upper bound of what any device at a damper station can do (SPEC 7: active LQG with ideal
-actuators is reported beside the passive and semi-active schemes). It has no dynamics, no
-force limit and no stroke limit; its moment is its command, so it has a direct feedthrough.
+The upper bound of what any device at a damper station can do (docs/conventions.md §7:
+active LQG with ideal actuators is reported beside the passive and semi-active schemes). It
+has no dynamics, no force limit and no stroke limit; its moment is its command, so it has a
+direct feedthrough.
 """
 
 from __future__ import annotations

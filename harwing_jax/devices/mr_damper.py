@@ -1,5 +1,5 @@
-"""Modified Bouc-Wen MR dampers on the aileron hinge (SPEC 6; Spencer et al. 1997 as used by
-Hu & Zhou 2007, Eq. 22), with their first-order current driver. SI units.
+"""Modified Bouc-Wen MR dampers on the aileron hinge (docs/conventions.md §6; Spencer et al.
+1997 as used by Hu & Zhou 2007, Eq. 22), with their first-order current driver. SI units.
 
     f    = c0(u) xdot + alpha(u) z                       (N)
     zdot = -gamma |xdot| z |z|^(n-1) - beta xdot |z|^n + A xdot
@@ -11,10 +11,10 @@ voltage (V, a state) and v the command voltage (V). The parameters are the
 :class:`~harwing_jax.params.MRDamper` pytree, already in SI (the paper's cm-based values are
 converted once, in :func:`~harwing_jax.params.mr_from_paper_units`).
 
-Linkage (SPEC 6): damper j acts through an equivalent lever arm r_D, so its stroke is
-x = r_D beta(y_Dj), its stroke rate r_D beta_dot, and the hinge moment it puts on the aileron
-is -r_D f (N m, trailing edge down): the same sign as a viscous damper's -C beta_dot, which it
-becomes for z = 0 with C = r_D^2 c0.
+Linkage (docs/conventions.md §6): damper j acts through an equivalent lever arm r_D, so its
+stroke is x = r_D beta(y_Dj), its stroke rate r_D beta_dot, and the hinge moment it puts on
+the aileron is -r_D f (N m, trailing edge down): the same sign as a viscous damper's
+-C beta_dot, which it becomes for z = 0 with C = r_D^2 c0.
 
 The bound on z (:func:`saturation_z`). With s = sgn(z xdot),
 d|z|/dt = |xdot| s [A - |z|^n (gamma s + beta)]. On loading (s = +1) |z| shrinks exactly

@@ -1,6 +1,6 @@
 """`harwing benchmark`: this code against the NumPy/SciPy baseline, in one process.
 
-The baseline (:mod:`harwing_jax.baseline_numpy`) is what a careful SciPy user would write on
+The baseline (:mod:`harwing_jax.edges.baseline_numpy`) is what a careful SciPy user would write on
 the same matrices this code solves: the state matrix of the modal lag realization (4 n_dof
 states, the same crossing eigenvalues as the paper's 2 (n_dof + n_strips); see
 :mod:`harwing_jax.model.aeroelastic`) exported once as A0 + U A1 + U^2 A2,
@@ -26,18 +26,23 @@ import sys
 import tempfile
 import time
 
+import equinox as eqx
 import numpy as np
 
-from . import api, baseline_numpy, presets
-from ..services.batch import vary, with_value
-from .benchmark_time import _median, _timed, batched_time, closed_loop_run
+from .. import presets, programs
 from ..config import flat_float_keys, get_value, validate
-from ..control import scheme_named
+from ..control import build_loop, scheme_named
 from ..model import compact_lag
+from ..services import api
+from ..services.batch import vary, with_value
+from . import baseline_numpy
+from .benchmark_time import batched_time, closed_loop_run, median_time, timed
 
 __all__ = ["run"]
 
 OLD_EIGEN_SOLVES = 261
+
+_build_loop = eqx.filter_jit(build_loop)
 """Eigen-solves per flutter speed before the search of issue 6: a 200-point grid, 60
 bisections, one solve at the end."""
 
@@ -61,7 +66,7 @@ def _matrices(cfg, lag: str | None = None) -> np.ndarray:
     unless ``lag`` names one. ValueError where ``cfg`` is invalid."""
     validate(cfg)
     lag = compact_lag(cfg.model) if lag is None else lag
-    loop = api._closed_loop(api._arrays(cfg.parameters), scheme_named("none"), lag)
+    loop = _build_loop(programs.as_arrays(cfg.parameters), scheme_named("none"), lag)
     return np.asarray(loop.plant.polynomial)
 
 
@@ -74,9 +79,9 @@ def _flutter_speed(cfg, repeats, lag=None):
     P = _matrices(cfg, lag)
     lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
     ours = api.flutter(cfg).flutter_speed_m_s
-    theirs, t_base = _timed(lambda: baseline_numpy.flutter_speed(P, lo, hi), repeats)
+    theirs, t_base = timed(lambda: baseline_numpy.flutter_speed(P, lo, hi), repeats)
     _agree("flutter speeds", ours, theirs, 1e-9)
-    t_ours = _median(lambda: api.flutter(cfg), repeats, warm_up=False)
+    t_ours = median_time(lambda: api.flutter(cfg), repeats, warm_up=False)
     return (t_base, t_ours), P.shape[-1]
 
 
@@ -108,14 +113,14 @@ def _gradient(cfg, repeats):
             for k, ((sp, p), (sm, m)) in shifted.items()
         }
 
-    fd, t_base = _timed(central, repeats)
+    fd, t_base = timed(central, repeats)
     _, grad = api.flutter_speed_gradient(cfg)
     scale = max(abs(v) for v in fd.values())
     for k in keys:
         ours = float(np.asarray(get_value(grad, k)))
         if not abs(ours - fd[k]) <= 1e-4 * abs(fd[k]) + 1e-6 * scale:
             raise FloatingPointError(f"benchmark: gradient {k} disagrees: {ours} vs {fd[k]}")
-    t_ours = _median(
+    t_ours = median_time(
         lambda: api.flutter_speed_gradient(cfg)[1].wing.mass.block_until_ready(),
         repeats,
         warm_up=False,
@@ -128,14 +133,14 @@ def _eigen_sweep(cfg, repeats, lag=None):
     A0, A1, A2 = _matrices(cfg, lag)
     n = A0.shape[0]
     stack = np.stack([A0 + U * A1 + U * U * A2 for U in speeds])
-    ref, t_base = _timed(lambda: np.linalg.eigvals(stack), repeats)
+    ref, t_base = timed(lambda: np.linalg.eigvals(stack), repeats)
     # This code's sweep: the tracked eigenvalues of the modal matrices, then the lag poles
     # that realization leaves out (exact, -U p_k / b), which the strip form solves for.
     got = np.asarray(api.sweep(cfg, speeds).eigenvalues)
     got = got if got.shape[1] == n else got[:, :n]
     if not np.allclose(np.sort(got, axis=1), np.sort(ref, axis=1), rtol=1e-7, atol=1e-9):
         raise FloatingPointError("benchmark: sweep eigenvalues disagree with NumPy's")
-    t_ours = _median(lambda: api.sweep(cfg, speeds), repeats, warm_up=False)
+    t_ours = median_time(lambda: api.sweep(cfg, speeds), repeats, warm_up=False)
     return (t_base, t_ours), n
 
 
@@ -147,11 +152,13 @@ def _batched(cfg, n_values, repeats):
     def loop():
         return [baseline_numpy.flutter_speed(P, lo, hi) for P in mats]
 
-    ref, t_base = _timed(loop)
+    ref, t_base = timed(loop)
     got = vary(cfg, "air.density", values).flutter_speed_m_s
     for a, b in zip(got, ref, strict=True):
         _agree("batched flutter speeds", a, b, 1e-9)
-    t_ours = _median(lambda: vary(cfg, "air.density", values), max(1, repeats // 5), warm_up=False)
+    t_ours = median_time(
+        lambda: vary(cfg, "air.density", values), max(1, repeats // 5), warm_up=False
+    )
     return (t_base, t_ours), mats[0].shape[-1]
 
 
@@ -168,7 +175,7 @@ def _wall(cmd, env) -> tuple[float, str]:
 
 def _cold_start(repeats):
     """Whole-process wall times: ``harwing flutter --json`` with an empty cache, then with
-    the cache it left, against :mod:`harwing_jax.baseline_numpy` run as a script on the
+    the cache it left, against :mod:`harwing_jax.edges.baseline_numpy` run as a script on the
     exported matrices (the same modal ones). Each run's printed flutter speed is checked
     against the baseline's first before its time counts; no extra launches."""
     cfg = presets.hu_zhou_2007()
@@ -183,7 +190,7 @@ def _cold_start(repeats):
         env = dict(os.environ, HARWING_CACHE_DIR=str(tmp / "cache"))
         env.pop("HARWING_NO_CACHE", None)
         base_cmd = [sys.executable, str(script), str(tmp / "m.npz")]
-        cmd = [sys.executable, "-m", "harwing_jax.cli", "flutter", "--json"]
+        cmd = [sys.executable, "-m", "harwing_jax.edges.cli", "flutter", "--json"]
 
         def launch(command, check):
             t, out = _wall(command, env)
@@ -254,7 +261,7 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     progress(f"memory of --vary over {n_values} values")
     vary_gib = _vary_memory(n_values)
     progress("closed loop: an 8 s clipped-optimal run against solve_ivp")
-    times["build_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
+    times["closed_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
     n_time = 16 if quick else 64
     progress(f"{n_time} speeds: one vmapped call against {n_time} calls")
     times["batched_time"] = dict(zip(("baseline", "harwing"), batched_time(n_time, 2.0)))

@@ -1,9 +1,9 @@
-"""Time-domain benchmarks (issue 7): an 8 s clipped-optimal run against SciPy's solve_ivp on
-the same right-hand side written in NumPy (:func:`harwing_jax.baseline_numpy.clipped_optimal_run`,
-the matrices and the LQG design formed once, before timing), and 64 speeds in one vmapped
+"""Time-domain benchmarks: an 8 s clipped-optimal run against SciPy's solve_ivp on the same
+right-hand side written in NumPy (:func:`.baseline_numpy.clipped_optimal_run`, the matrices
+and the LQG design formed once, before timing), and 64 speeds in one vmapped
 call against 64 sequential calls. Each pair is checked to agree before it is timed. This
-code's side is the time domain's own programs (:mod:`harwing_jax.timedomain`), which fix the
-controller's design at the speed inside the timed call."""
+code's side is the time domain's own programs (:mod:`harwing_jax.programs.runs`), which fix
+the controller's design at the speed inside the timed call."""
 
 from __future__ import annotations
 
@@ -15,15 +15,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import baseline_numpy, presets
+from .. import presets, programs
 from ..control import build_loop, scheme_named
+from ..programs import RunOptions
+from ..services.timedomain import initial_state
 from ..simulate import replace_controller
-from ..services.timedomain import _rates, _simulate, initial_state
+from . import baseline_numpy
 
-__all__ = ["batched_time", "closed_loop_run"]
+__all__ = ["batched_time", "closed_loop_run", "median_time", "timed"]
+
+_closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
+_growth_rates = eqx.filter_jit(programs.growth_rates)
 
 
-def _median(fn, repeats: int, warm_up: bool = True) -> float:
+def median_time(fn, repeats: int, warm_up: bool = True) -> float:
     """Median seconds of ``repeats`` calls of ``fn``, after one untimed call unless the
     caller has just made one (the agreement check, which compiled it)."""
     if warm_up:
@@ -36,7 +41,7 @@ def _median(fn, repeats: int, warm_up: bool = True) -> float:
     return statistics.median(times)
 
 
-def _timed(fn, repeats: int = 1):
+def timed(fn, repeats: int = 1):
     """(first result, median seconds over ``repeats`` calls, the first included): for the
     baselines, which compile nothing, so that the run that is checked is a timed run."""
     times, first = [], None
@@ -51,8 +56,7 @@ def _timed(fn, repeats: int = 1):
 def _setup():
     cfg = presets.hu_zhou_2007()
     loop = build_loop(cfg.parameters, scheme_named("clipped"), "modal")
-    x0 = initial_state(cfg, loop)
-    return cfg, loop, x0
+    return cfg, loop, initial_state(cfg)
 
 
 def _clipped_matrices(loop, speed: float) -> dict:
@@ -86,16 +90,22 @@ def closed_loop_run(duration: float = 8.0) -> tuple[float, float]:
     speed = 15.5
     rest = (duration, sim.sample_rate, sim.rtol, sim.atol)
     m = _clipped_matrices(loop, speed)
-    ref, t_ref = _timed(lambda: baseline_numpy.clipped_optimal_run(m, x0, *rest))
+    ref, t_ref = timed(lambda: baseline_numpy.clipped_optimal_run(m, x0, *rest))
+
+    parameters = programs.as_arrays(cfg.parameters)
+    options = RunOptions(*rest)
+    scheme = scheme_named("clipped")
 
     def ours():
-        return jax.block_until_ready(_simulate(loop, jnp.asarray(speed), jnp.asarray(x0), *rest))
+        return jax.block_until_ready(
+            _closed_loop_run(parameters, scheme, jnp.asarray(speed), jnp.asarray(x0), options)
+        )
 
     got = np.asarray(ours()[0].x[-1])
     err = np.abs(got - ref).max() / np.abs(ref).max()
     if not err < 1e-4:
         raise RuntimeError(f"benchmark closed_loop: runs disagree ({err:.2e} relative)")
-    return t_ref, _median(ours, 3, warm_up=False)
+    return t_ref, median_time(ours, 3, warm_up=False)
 
 
 def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
@@ -104,13 +114,20 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
     cfg, loop, x0 = _setup()
     sim = cfg.simulation
     speeds = np.linspace(10.0, 16.0, n)
-    rest = (jnp.asarray(x0), duration, sim.sample_rate, sim.rtol, sim.atol)
+    parameters = programs.as_arrays(cfg.parameters)
+    options = RunOptions(duration, sim.sample_rate, sim.rtol, sim.atol)
+    scheme, x0 = scheme_named("clipped"), jnp.asarray(x0)
 
     def sequential():
-        return np.array([float(_simulate(loop, jnp.asarray(u), *rest)[1]) for u in speeds])
+        return np.array(
+            [
+                float(_closed_loop_run(parameters, scheme, jnp.asarray(u), x0, options)[1])
+                for u in speeds
+            ]
+        )
 
     def batched():
-        return np.asarray(_rates(loop, jnp.asarray(speeds), *rest)[0])
+        return np.asarray(_growth_rates(parameters, scheme, jnp.asarray(speeds), x0, options)[0])
 
     a, b = sequential(), batched()
     finite = np.isfinite(a)
@@ -119,4 +136,4 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
         raise RuntimeError("benchmark batched_time: batched and sequential runs diverge apart")
     if not err < 1e-6:
         raise RuntimeError(f"benchmark batched_time: batched and sequential disagree ({err:.2e})")
-    return _median(sequential, 1, warm_up=False), _median(batched, 3, warm_up=False)
+    return median_time(sequential, 1, warm_up=False), median_time(batched, 3, warm_up=False)

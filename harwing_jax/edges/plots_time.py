@@ -1,6 +1,6 @@
 """Figures of time-domain runs, laid out as the paper's Figs. 4, 6, 7, 9 and 10 (tip plunge,
 pitch and aileron against time, controlled over uncontrolled) and Fig. 8 (damper forces,
-desired forces and voltages). Like :mod:`harwing_jax.plots`: Figure objects, no pyplot."""
+desired forces and voltages). Like :mod:`harwing_jax.edges.plots`: Figure objects, no pyplot."""
 
 from __future__ import annotations
 

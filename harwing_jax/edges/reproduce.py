@@ -1,6 +1,6 @@
 """`harwing reproduce`: the paper's uncontrolled results and the benchmark validations.
 
-Orchestration only: every number comes from the public API (:mod:`harwing_jax.api`). Each
+Orchestration only: every number comes from the public API (:mod:`harwing_jax.services`). Each
 stage computes one group of results; :func:`reproduce` runs them in order, builds the
 comparison table and writes the report. The row "Table 1 read literally" is always the
 ``hu-zhou-2007-literal`` preset (that is what the row means); the other rows use the
@@ -17,11 +17,12 @@ from collections.abc import Callable
 import numpy as np
 
 from .. import presets
-from ..services.api import FlutterReport, calibrate, flutter, sweep
 from ..config import to_toml
 from ..control import NONLINEAR_NAMES
-from .io import write_run, write_text
 from ..params import Config
+from ..services.api import FlutterReport, flutter, sweep
+from ..services.calibration import calibrate
+from .io import write_run, write_text
 
 __all__ = ["PAPER", "reproduce", "summary_text"]
 
@@ -31,9 +32,9 @@ PAPER = {
     "clipped_flutter_speed_m_s": 17.6,
     "passive_flutter_speed_m_s": 16.5,
 }
-"""Hu & Zhou (2007) values, for comparison only (SPEC 9)."""
+"""Hu & Zhou (2007) values, (Sec. 3, 4.3; Figs. 3-10), for comparison only."""
 GOLAND = {"flutter_speed_m_s": 137.2, "flutter_frequency_rad_s": 70.7}
-"""Goland (1945), as quoted by SPEC 5."""
+"""Goland (1945) (docs/conventions.md §5)."""
 HODGES_PIERCE_REDUCED_SPEED = 2.18
 """U/(b omega_theta) of Hodges & Pierce's typical section."""
 
@@ -166,8 +167,9 @@ def _stage_benchmarks() -> tuple[dict, list[Row]]:
 
 
 def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, list[Row]]:
-    """Flutter speeds with control (SPEC 8): linear schemes from closed-loop eigenvalues,
-    the MR schemes from the growth rate of runs; ``main`` is the uncontrolled report."""
+    """Flutter speeds with control (docs/conventions.md §8): linear schemes from closed-loop
+    eigenvalues, the MR schemes from the growth rate of runs; ``main`` is the uncontrolled
+    report."""
     from ..services.timedomain import semi_active_flutter
 
     u0 = main.flutter_speed_m_s
@@ -226,8 +228,8 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
 
 def _stage_time_figures(cfg: Config, out: pathlib.Path):
     """Figs. 4 and 6-10: tip histories at 12.5 and 15.5 m/s, uncontrolled beneath."""
-    from .plots_time import save_time_figures
     from ..services.timedomain import simulate
+    from .plots_time import save_time_figures
 
     figs = []
     for speed in (12.5, 15.5):

@@ -1,7 +1,7 @@
 """Theodorsen's unsteady thin-airfoil theory with a trailing-edge flap (Eq. 11-16).
 
 Loads are written on the left-hand side of the equations of motion, per unit span, on the
-section coordinates (h, alpha, beta) with h positive down (SPEC 3):
+section coordinates (h, alpha, beta) with h positive down (docs/conventions.md §1, §3):
 
     Ma qdd + U Ca qd + U^2 Ka q + rho U b R C(s) r = 0,   r = S1 . qd + U S2 . q
 
@@ -102,7 +102,7 @@ class SectionAero(eqx.Module):
 
 
 def section_aero(wing: Wing, density: Array) -> SectionAero:
-    """Ma, Ca, Ka of SPEC 3 and the circulatory part split by the Jones approximation."""
+    """Ma, Ca, Ka of Eq. 17 and the circulatory part split by the Jones approximation."""
     b, a, c, rho = wing.semichord, wing.elastic_axis, wing.hinge, density
     t = t_functions(a, c)
     pi = jnp.pi

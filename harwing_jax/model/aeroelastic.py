@@ -5,7 +5,7 @@ State X = [q, qd, xa_1, ..., xa_Na] with two Jones lag states per strip:
     M qdd + (C_s + U C_a) qd + (K_s + U^2 K_a) q = -U^2 sum_i G_i xa_i + B_q u
     xa_i' = -U P xa_i + {1,1} (S1^T A_i qd + U S2^T A_i q)
 
-where every strip sum carries the strip width dy = l/Na (SPEC 3) and u holds the hinge
+where every strip sum carries the strip width dy = l/Na (docs/conventions.md §3), u the hinge
 moments of the dampers (N m, trailing edge down, Eq. 20). The mass matrix does not depend on
 U, so As(U) = A0 + U A1 + U^2 A2 exactly: :func:`assemble` forms the three matrices once and
 :meth:`Plant.state_matrix` is then two scaled additions, cheap enough to vmap over speeds.
@@ -84,7 +84,7 @@ def compact_lag(model: Model) -> str:
 
 
 def generalized_aero(wing: Wing, air: Air, model: Model, lag: str = "strips") -> GeneralizedAero:
-    """Sum the strips: every aerodynamic operator of SPEC 3-4 on q, speed factored out, with
+    """Sum the strips: every aerodynamic operator of Eq. 17 on q, speed factored out, with
     the lag states of either realization (see the module docstring)."""
     if lag not in LAG_REALIZATIONS:
         raise ValueError(f"lag: unknown realization {lag!r}; allowed: strips, modal")
@@ -181,8 +181,8 @@ class Plant(eqx.Module):
         return self._on(self.qdot, self.damper_shapes)
 
     def measurement(self) -> Float[Array, "n_outputs n_states"]:
-        """The sensors of SPEC 7: tip plunge (m), tip pitch (rad), and the aileron deflection
-        (rad) at each damper, in that order (2 + n_dampers rows)."""
+        """The sensors (docs/conventions.md §7): tip plunge (m), tip pitch (rad), and the
+        aileron deflection (rad) at each damper, in that order (2 + n_dampers rows)."""
         return self._on(self.q, jnp.concatenate([self.tip_shapes, self.damper_shapes]))
 
     def measure(self, x: Float[Array, " n_states"]) -> Float[Array, " n_outputs"]:
@@ -191,7 +191,7 @@ class Plant(eqx.Module):
         return jnp.concatenate([self.tip_shapes @ x[self.q], self.damper_shapes @ x[self.q]])
 
     def structural_energy_weight(self) -> Float[Array, "n_states n_states"]:
-        """blkdiag(K_s, M_s, 0): X^T W X / 2 is the structural energy (SPEC 7)."""
+        """blkdiag(K_s, M_s, 0): X^T W X / 2 is the structural energy (docs/conventions.md §4)."""
         W = jnp.zeros((self.n_states, self.n_states))
         W = W.at[self.q, self.q].set(self.structural_stiffness)
         return W.at[self.qdot, self.qdot].set(self.structural_mass)

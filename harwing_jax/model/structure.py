@@ -2,9 +2,9 @@
 
 Per strip the section has plunge h, pitch alpha and aileron deflection beta. Their spanwise
 shapes are assumed modes: clamped-free Krylov bending functions, clamped-free torsion sines
-and free-free aileron cosines (SPEC 2). The generalized matrices are integrated exactly by
-Gauss-Legendre quadrature rather than summed over strips, so that the structural model does
-not depend on the aerodynamic discretisation.
+and free-free aileron cosines (Eq. 7; docs/conventions.md §2). The generalized matrices are
+integrated exactly by Gauss-Legendre quadrature rather than summed over strips, so that the
+structural model does not depend on the aerodynamic discretisation.
 
 With ``n_aileron = 1`` the only aileron shape is psi_1 = 1, whose slope is zero: the aileron
 then has no structural stiffness (unless ``hinge_stiffness`` > 0) and every hinge damper sees
@@ -209,7 +209,8 @@ def _modes(M: Array, K: Array) -> tuple[Array, Array]:
 
 
 def structural_model(wing: Wing, model: Model) -> StructuralModel:
-    """Mass, stiffness and modal damping C_s = M Phi diag(2 xi_j omega_j) Phi^T M (SPEC 2)."""
+    """Mass, stiffness and modal damping C_s = M Phi diag(2 xi_j omega_j) Phi^T M
+    (docs/conventions.md §2)."""
     M, K = _integrals(wing, model)
     omega, Phi = _modes(M, K)
     fam = jnp.asarray(family_index(model))

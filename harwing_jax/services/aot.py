@@ -1,6 +1,6 @@
 """Compiled programs kept between runs, for a fast start of the command line.
 
-JAX's persistent compilation cache (:mod:`harwing_jax.resources`) saves XLA's compile, but
+JAX's persistent compilation cache (:mod:`harwing_jax.services.resources`) saves XLA's compile, but
 every new process still traces and lowers the program, about 0.7 s for a flutter search.
 :func:`call` saves that too: the first run exports the traced program (``jax.export``) to the cache
 folder, keyed by everything that shapes it (the package's sources, the JAX version, the

@@ -22,14 +22,14 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
-from ..analysis import FlutterStatus
-from .api import _analyse_impl, _prepare, _states, search
-from ..config import parse_name, validate
-from ..config.schema import flat_float_keys
+from .. import programs
+from ..config import flat_float_keys, parse_name, validate
 from ..model import compact_lag
 from ..params import Config
-from .resources import check_memory
 from ..rules import Real, Reals, float_vector
+from ..status import Status
+from .prepare import resolve_scheme, resolve_search, state_count
+from .resources import check_memory
 
 __all__ = ["BatchReport", "flutter_batch", "vary", "with_value"]
 
@@ -62,8 +62,8 @@ class BatchReport:
 
 
 @eqx.filter_jit
-def _batch(stacked, control, lo, hi, n_speeds: int, gradient: bool):
-    return jax.lax.map(lambda p: _analyse_impl(p, control, lo, hi, n_speeds, gradient), stacked)
+def _batch(stacked, scheme, search, gradient: bool):
+    return jax.lax.map(lambda p: programs.analyse(p, scheme, search, gradient), stacked)
 
 
 def flutter_batch(
@@ -82,19 +82,19 @@ def flutter_batch(
     if isinstance(configs, Config) or not isinstance(configs, Sequence) or not configs:
         raise ValueError("configs: expected a non-empty list of Configs")
     first = configs[0]
-    control = _prepare(first, control)
-    s = search(first, speed_min, speed_max)
+    scheme = resolve_scheme(first, control)
+    search = resolve_search(first, speed_min, speed_max)
     tree = jtu.tree_structure(first.parameters)
     for i, cfg in enumerate(configs):
         validate(cfg)
-        control.check(cfg.parameters)
+        scheme.check(cfg.parameters)
         if jtu.tree_structure(cfg.parameters) != tree or cfg.flutter != first.flutter:
             raise ValueError(
                 f"configs: member {i} differs from member 0 in its model, damper count or "
                 "search settings; a batch shares those"
             )
     check_memory(
-        _states(first, control, compact_lag(first.model)),
+        state_count(first, scheme, compact_lag(first.model)),
         probes=len(configs),
         what=f"a batch of {len(configs)}",
         eigenvalues_only=True,
@@ -103,18 +103,11 @@ def flutter_batch(
         lambda *xs: jnp.asarray(np.stack([np.asarray(x, dtype=float) for x in xs])),
         *[cfg.parameters for cfg in configs],
     )
-    cps, grads = _batch(
-        stacked,
-        control,
-        jnp.asarray(s.speed_min),
-        jnp.asarray(s.speed_max),
-        s.n_speeds,
-        gradient,
-    )
+    cps, grads = _batch(stacked, scheme, search, gradient)
     cps, grads = jax.device_get((cps, grads))
-    f_status = [FlutterStatus(int(x)) for x in cps.flutter_status]
-    d_status = [FlutterStatus(int(x)) for x in cps.divergence_status]
-    found = [st == FlutterStatus.FOUND for st in f_status]
+    f_status = [Status(int(x)) for x in cps.flutter_status]
+    d_status = [Status(int(x)) for x in cps.divergence_status]
+    found = [st == Status.FOUND for st in f_status]
 
     def listed(values, keep):
         return [float(v) if k else None for v, k in zip(values, keep, strict=True)]
@@ -125,12 +118,10 @@ def flutter_batch(
             key: listed(_member_values(grads, key), found) for key in flat_float_keys(first)
         }
     return BatchReport(
-        control=control.name,
+        control=scheme.name,
         flutter_speed_m_s=listed(cps.flutter_speed, found),
         flutter_frequency_hz=listed(np.asarray(cps.flutter_frequency) / (2 * math.pi), found),
-        divergence_speed_m_s=listed(
-            cps.divergence_speed, [st == FlutterStatus.FOUND for st in d_status]
-        ),
+        divergence_speed_m_s=listed(cps.divergence_speed, [st == Status.FOUND for st in d_status]),
         found=found,
         reason=[st.message for st in f_status],
         gradient=gradient_lists,

@@ -1,10 +1,9 @@
-"""The time domain at the level of a run: simulate a configuration, and the flutter speed of
-a nonlinear (semi-active) scheme from the growth rate of its runs (SPEC 8).
+"""The time-domain service: simulate a configuration, and the flutter speed of a nonlinear
+(semi-active) scheme from the growth rate of its runs (docs/conventions.md §8).
 
-Like :mod:`harwing_jax.api` this layer validates once, builds the closed loop on the modal
-lag realization (the same motion as the paper's strip lag states, from 4 n_dof instead of
-2 (n_dof + n_strips) states; see :mod:`harwing_jax.model.aeroelastic`), fixes the controller's
-design at the speed, and turns arrays into reports.
+Like :mod:`.api` it checks a configuration once and turns the programs' arrays
+(:mod:`harwing_jax.programs.runs`) into reports. The initial condition's reference speed,
+the uncontrolled flutter speed, comes from one flutter search per call.
 """
 
 from __future__ import annotations
@@ -18,27 +17,28 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .api import _arrays, _closed_loop, _prepare, flutter
+from .. import programs
 from ..config import check_speed_range
-from ..control.loop import ClosedLoop
 from ..params import Config
-from ..rules import Real, float_vector
-from ..simulate import History, growth_rate, replace_controller, run
+from ..programs import RunOptions
+from ..rules import float_vector
+from ..simulate import History
+from ..status import Status
+from .api import flutter
+from .prepare import check_speed, raise_for, resolve_scheme
 
 __all__ = [
+    "BISECTION_TOLERANCE",
     "SemiActiveFlutter",
     "SimulationReport",
     "growth_rates",
+    "initial_state",
     "semi_active_flutter",
     "simulate",
 ]
 
 BISECTION_TOLERANCE = 0.05
-"""m/s: the semi-active flutter speed is bracketed to this width (SPEC 8)."""
-
-
-def _check_speed(speed, name: str = "speed") -> float:
-    return float(Real(gt=0).check(name, speed, "m/s"))
+"""m/s: the semi-active flutter speed is bracketed to this width (docs/conventions.md §8)."""
 
 
 def _check_duration(duration, sample_rate) -> tuple[float, float]:
@@ -58,44 +58,55 @@ def _check_duration(duration, sample_rate) -> tuple[float, float]:
     return float(duration), float(sample_rate)
 
 
-def initial_state(cfg: Config, loop: ClosedLoop) -> np.ndarray:
-    """SPEC 8's initial condition: the critical (flutter) eigenvector of the uncontrolled
-    wing at its flutter speed, real part with the phase that makes the tip aileron deflection
-    real, scaled to ``simulation.initial_aileron_deg`` there. Plant state only; devices and
-    controller start at rest."""
+def _options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
+    sim = cfg.simulation
+    duration, sample_rate = _check_duration(
+        sim.duration if duration is None else duration,
+        sim.sample_rate if sample_rate is None else sample_rate,
+    )
+    return RunOptions(duration=duration, sample_rate=sample_rate, rtol=sim.rtol, atol=sim.atol)
+
+
+def reference_speed(cfg: Config) -> tuple[float, bool]:
+    """(speed, found): the uncontrolled flutter speed of ``cfg`` (m/s), or its
+    ``flutter.speed_max`` where it does not flutter in its range."""
     base = flutter(cfg)
-    speed = base.flutter_speed_m_s if base.found else float(cfg.flutter.speed_max)
-    open_loop = loop.plant  # the same plant whatever closes it
-    A = np.asarray(open_loop.state_matrix(speed))
-    lam, vectors = np.linalg.eig(A)
-    oscillatory = np.abs(lam.imag) > 1e-9 * np.abs(lam)
-    i = int(np.argmax(np.where(oscillatory, lam.real, -np.inf)))
-    v = vectors[:, i]
-    tip = np.asarray(open_loop.tip_aileron) @ v[open_loop.q]
-    if abs(tip) == 0:
+    if base.found:
+        return base.flutter_speed_m_s, True
+    return float(cfg.flutter.speed_max), False
+
+
+@eqx.filter_jit
+def _initial(parameters, speed, aileron):
+    return programs.initial_state(programs.uncontrolled_plant(parameters), speed, aileron)
+
+
+def initial_state(cfg: Config, speed: float | None = None) -> np.ndarray:
+    """The initial plant state of every run (docs/conventions.md §8): the critical
+    eigenvector of the uncontrolled wing at ``speed`` (default: its flutter speed, see
+    :func:`reference_speed`), scaled to ``simulation.initial_aileron_deg`` of tip aileron."""
+    if speed is None:
+        speed, _ = reference_speed(cfg)
+    aileron = np.deg2rad(cfg.simulation.initial_aileron_deg)
+    x0 = np.asarray(
+        _initial(programs.as_arrays(cfg.parameters), np.float64(speed), np.float64(aileron))
+    )
+    if not np.all(np.isfinite(x0)):
         raise ValueError(
             "simulation.initial_aileron_deg: the critical mode does not move the tip aileron, "
             "so the initial condition cannot be scaled by it"
         )
-    return np.real(v / tip) * np.deg2rad(cfg.simulation.initial_aileron_deg)
+    return x0
 
 
-def _loop(cfg: Config, control) -> ClosedLoop:
-    return _closed_loop(_arrays(cfg.parameters), control, "modal")
-
-
-@eqx.filter_jit
-def _simulate(loop, speed, x0, duration, sample_rate, rtol, atol):
-    loop = replace_controller(loop, speed)
-    history = run(
-        loop, speed, x0, duration=duration, sample_rate=sample_rate, rtol=rtol, atol=atol
-    )
-    return history, growth_rate(history)
+_closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
+_growth_rates = eqx.filter_jit(programs.growth_rates)
 
 
 @dataclasses.dataclass(frozen=True)
 class SimulationReport:
-    """One run: the SPEC 10 summary and the histories."""
+    """One run: the summary `harwing simulate` prints (docs/conventions.md §9) and the
+    histories."""
 
     control: str
     speed_m_s: float
@@ -124,31 +135,28 @@ class SimulationReport:
 def simulate(
     cfg: Config, speed: float, control="none", *, duration=None, sample_rate=None
 ) -> SimulationReport:
-    """Run ``cfg`` closed by ``control`` at ``speed`` (m/s) from SPEC 8's initial condition.
+    """Run ``cfg`` closed by ``control`` at ``speed`` (m/s) from the initial condition of
+    docs/conventions.md §8 (:func:`initial_state`).
 
     FloatingPointError when the solver fails (its step limit or a non-finite state)."""
-    control = _prepare(cfg, control, linear=False)
-    speed = _check_speed(speed)
-    sim = cfg.simulation
-    duration, sample_rate = _check_duration(
-        sim.duration if duration is None else duration,
-        sim.sample_rate if sample_rate is None else sample_rate,
-    )
-    loop = _loop(cfg, control)
-    x0 = initial_state(cfg, loop)
-    history, rate = _simulate(
-        loop, jnp.asarray(speed), jnp.asarray(x0), duration, sample_rate, sim.rtol, sim.atol
+    scheme = resolve_scheme(cfg, control, linear=False)
+    speed = check_speed(speed)
+    options = _options(cfg, duration, sample_rate)
+    x0 = initial_state(cfg)
+    history, rate = _closed_loop_run(
+        programs.as_arrays(cfg.parameters), scheme, np.float64(speed), jnp.asarray(x0), options
     )
     history, rate = jax.device_get((history, rate))
-    if history.failed_segment > 0:
+    if int(history.failed_segment) > 0:
         t = float(history.t[int(history.failed_segment) - 1])
-        raise FloatingPointError(
-            f"simulate: the solver failed at t = {t:.4g} s ({control.name}, {speed} m/s): "
-            "its step limit or a non-finite state; loosen simulation.rtol/atol or shorten the run"
+        raise_for(
+            history.status,
+            f"at t = {t:.4g} s ({scheme.name}, {speed} m/s); loosen simulation.rtol/atol or "
+            "shorten the run",
         )
     lever = float(cfg.dampers.lever_arm)
     return SimulationReport(
-        control=control.name,
+        control=scheme.name,
         speed_m_s=speed,
         growth_rate_per_s=float(rate),
         diverged=bool(history.diverged_segment > 0),
@@ -157,39 +165,27 @@ def simulate(
         peak_tip_aileron_deg=float(np.rad2deg(np.abs(history.tip[:, 2]).max())),
         peak_damper_force_n=(np.abs(history.moment).max(axis=0) / lever).tolist(),
         solver_steps=int(history.steps),
-        solver_status="diverged (stopped)" if history.diverged_segment > 0 else "successful",
+        solver_status=_SOLVER_STATUS[Status(int(history.status))],
         history=history,
     )
 
 
-@eqx.filter_jit
-def _rates(loop, speeds, x0, duration, sample_rate, rtol, atol):
-    # Designs one speed at a time (LAPACK inside: see harwing_jax.batch on jaxlib's pool),
-    # then the runs side by side: their right-hand sides are matrix-vector products only.
-    loops = jax.lax.map(lambda u: replace_controller(loop, u), speeds)
-
-    def one(loop_u, u):
-        h = run(loop_u, u, x0, duration=duration, sample_rate=sample_rate, rtol=rtol, atol=atol)
-        return growth_rate(h), h.failed_segment
-
-    return jax.vmap(one)(loops, speeds)
+_SOLVER_STATUS = {Status.FOUND: "successful", Status.DIVERGED: "diverged (stopped)"}
+"""The ``solver_status`` a report gives (a failed run raises instead)."""
 
 
-def _runner(cfg: Config, control, duration=None):
-    """speeds -> growth rates of ``cfg`` closed by ``control``: the loop, the initial state
-    and the settings resolved once, so that a bisection pays only for its runs."""
-    sim = cfg.simulation
-    duration, rate = _check_duration(
-        sim.duration if duration is None else duration, sim.sample_rate
-    )
-    loop = _loop(cfg, control)
-    x0 = jnp.asarray(initial_state(cfg, loop))
+def _runner(cfg: Config, scheme, duration=None, reference: float | None = None):
+    """speeds -> growth rates of ``cfg`` closed by ``scheme``: the initial state and the
+    settings resolved once, so that a bisection pays only for its runs."""
+    options = _options(cfg, duration)
+    parameters = programs.as_arrays(cfg.parameters)
+    x0 = jnp.asarray(initial_state(cfg, reference))
 
     def rates(speeds) -> np.ndarray:
         speeds = float_vector("speeds", speeds, "m/s")
         for u in speeds:
-            _check_speed(float(u), "speeds")
-        out, _ = _rates(loop, jnp.asarray(speeds), x0, duration, rate, sim.rtol, sim.atol)
+            check_speed(float(u), "speeds")
+        out, _ = _growth_rates(parameters, scheme, jnp.asarray(speeds), x0, options)
         return np.asarray(out)
 
     return rates
@@ -199,12 +195,12 @@ def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.nd
     """Energy growth rates (1/s) of runs at each speed, one vmapped call; NaN where a run
     failed, +inf where it diverged."""
     speeds = float_vector("speeds", speeds, "m/s")  # before the loop is built
-    return _runner(cfg, _prepare(cfg, control, linear=False), duration)(speeds)
+    return _runner(cfg, resolve_scheme(cfg, control, linear=False), duration)(speeds)
 
 
 @dataclasses.dataclass(frozen=True)
 class SemiActiveFlutter:
-    """The lowest speed whose run does not decay (growth rate >= 0), SPEC 8."""
+    """The lowest speed whose run does not decay (growth rate >= 0), docs/conventions.md §8."""
 
     control: str
     found: bool
@@ -222,22 +218,21 @@ def semi_active_flutter(
     BISECTION_TOLERANCE. The grid spans [0.8, 2.5] times the uncontrolled flutter speed
     unless given. A diverged run grows; a run whose solver failed counts as not decaying
     too (the conservative reading), and ``reason`` names the speeds where that happened."""
-    control = _prepare(cfg, control, linear=False)
-    if speed_min is None or speed_max is None:
-        base = flutter(cfg)
-        ref = base.flutter_speed_m_s if base.found else float(cfg.flutter.speed_max) / 2.5
-        speed_min = 0.8 * ref if speed_min is None else speed_min
-        speed_max = 2.5 * ref if speed_max is None else speed_max
+    scheme = resolve_scheme(cfg, control, linear=False)
+    reference, found = reference_speed(cfg)  # the one uncontrolled search of this call
+    ref = reference if found else reference / 2.5
+    speed_min = 0.8 * ref if speed_min is None else speed_min
+    speed_max = 2.5 * ref if speed_max is None else speed_max
     lo, hi = check_speed_range(speed_min, speed_max)
     grid = np.linspace(lo, hi, n_grid)
-    growth = _runner(cfg, control)
+    growth = _runner(cfg, scheme, reference=reference)
     rates = growth(grid)
     if progress:
-        progress(f"{control.name}: growth rates on {n_grid} speeds in [{lo:.3g}, {hi:.3g}] m/s")
+        progress(f"{scheme.name}: growth rates on {n_grid} speeds in [{lo:.3g}, {hi:.3g}] m/s")
     grows = ~(rates < 0)  # NaN (failure) counts as not decaying, conservatively
     if grows[0]:
         return SemiActiveFlutter(
-            control.name,
+            scheme.name,
             False,
             "not decaying at the lowest speed searched",
             None,
@@ -247,7 +242,7 @@ def semi_active_flutter(
         )
     if not grows.any():
         return SemiActiveFlutter(
-            control.name,
+            scheme.name,
             False,
             "decaying at every speed searched",
             None,
@@ -259,7 +254,7 @@ def semi_active_flutter(
     a, b = float(grid[k - 1]), float(grid[k])
     failed = [b] if np.isnan(rates[k]) else []
     if progress:
-        progress(f"{control.name}: bisecting [{a:.4g}, {b:.4g}] m/s to {BISECTION_TOLERANCE} m/s")
+        progress(f"{scheme.name}: bisecting [{a:.4g}, {b:.4g}] m/s to {BISECTION_TOLERANCE} m/s")
     while b - a > BISECTION_TOLERANCE:
         mid = 0.5 * (a + b)
         r = growth(mid)[0]
@@ -271,5 +266,5 @@ def semi_active_flutter(
         speeds = ", ".join(f"{u:.4g}" for u in failed)
         reason = f"found; the solver failed at {speeds} m/s, counted as not decaying"
     return SemiActiveFlutter(
-        control.name, True, reason, 0.5 * (a + b), (a, b), grid.tolist(), rates.tolist()
+        scheme.name, True, reason, 0.5 * (a + b), (a, b), grid.tolist(), rates.tolist()
     )

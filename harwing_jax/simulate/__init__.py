@@ -1,11 +1,11 @@
 """Time-domain runs: the closed loop of wing, devices and controller, and the hysteresis
 loop of one MR damper under a prescribed stroke."""
 
+from .damper_loop import DamperLoop as DamperLoop
+from .damper_loop import damper_loop as damper_loop
 from .run import DIVERGED_ENERGY_RATIO as DIVERGED_ENERGY_RATIO
 from .run import History as History
 from .run import energy_growth_rate as energy_growth_rate
 from .run import growth_rate as growth_rate
 from .run import replace_controller as replace_controller
 from .run import run as run
-from .damper_loop import DamperLoop as DamperLoop
-from .damper_loop import damper_loop as damper_loop

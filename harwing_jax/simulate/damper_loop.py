@@ -1,42 +1,41 @@
 """One MR damper driven through a sinusoidal stroke: its steady hysteresis loop
-(``harwing damper-loop``, SPEC 10).
+(``harwing damper-loop``, docs/conventions.md §9).
 
 The stroke is x = M sin(2 pi f t) at a constant command voltage v, from z = 0 and the filter
 state at u = v; after ``cycles`` driven cycles the last one is reported: its peak force, the
 energy it dissipates (the loop's area, the integral of f dx) and its histories. The
 physics is that of :mod:`harwing_jax.devices.mr_damper`.
 
-Time integration (measured: 2 CPU cores, float64; tolerances on the scaled states)
----------------------------------------------------------------------------------
+Time integration (tolerances on the scaled states)
+--------------------------------------------------
 - Independent variable: the phase tau = f t (cycles). Velocity reversals (tau = 1/4 + k/2)
   and cycle boundaries are then constants, and d/d frequency goes through the vector field
   only.
 - |xdot| leaves the right-hand side continuous with a kink at each reversal. A
   ``ClipStepSizeController(step_ts=...)`` ends a step on every reversal and cycle boundary,
   so no step straddles the kink and the method keeps its order; the right-hand side does
-  not jump, so FSAL stays valid (step_ts, not jump_ts). Without it, 10 micrometre loops
-  lose two digits of energy at equal tolerance.
+  not jump, so FSAL stays valid (step_ts, not jump_ts).
 - States scaled by their sizes: z by min(z_u, A M), the energy by
   M (alpha(v) z + c0(v) 2 pi f M), so that one rtol/atol means the same relative accuracy
   from 10 micrometres to 2 cm of amplitude.
 - Tsit5 with a PI controller (pcoeff 0.4, icoeff 0.3). Near saturation the z equation has
-  the eigenvalue -2 A/z_u |xdot| (-5.4e4 |xdot| 1/s for the paper's damper), so mid-stroke
-  Tsit5 runs on its stability limit and takes about 2.3 M A/z_u steps per cycle whatever
-  the frequency (614 at 1 cm; 848 measured at rtol 1e-10). An implicit solver still loses:
-  at 1 cm, 2 Hz, 4 V and rtol 1e-10, Kvaerno5 took 8894 steps and 290 ms against Tsit5's
-  3645 steps and 27 ms (each ESDIRK step costs about 5 Tsit5 steps, and it needs smaller
-  steps at the reversals); extrapolated, it breaks even only beyond about 7 cm of stroke.
-  Dopri8 is more accurate per tolerance but 1.6 times slower. The plain I controller
-  chatters on the stability limit (19 % of steps rejected against 5 % with PI).
+  the eigenvalue -2 A/z_u |xdot|, so mid-stroke an explicit method runs on its stability
+  limit and takes about 2.3 M A/z_u steps per cycle whatever the frequency: that count
+  sets the default step bound. An implicit solver costs more per step than it saves at
+  the strokes of interest (a few cm and below); the plain I controller chatters on the
+  stability limit, which the PI controller does not.
 - The dissipated energy is a state, E' = f xdot, and the energy per cycle a difference of
   two step ends; the peak force is refined off the output grid by Newton on df/dtau
   (analytic, from the vector field) along the dense output.
-- Accuracy: against an independent SciPy Radau/DOP853 integration within 1.3e-10 (peak and
-  energy) for M >= 1 mm, 3e-9 at 10 micrometres; halving rtol and atol changes them by
-  < 2e-10.
-- Periodic steady state: four cycles from rest reach it to ~1e-10 for M >= 0.1 mm; below
-  about 30 micrometres the offset of z left by the start decays slowly (10 micrometres:
-  peak force 0.7 % off after 4 cycles, 1e-6 after about 100): give more cycles there.
+- Periodic steady state: four cycles from rest reach it to about 1e-10 for M >= 0.1 mm;
+  below about 30 micrometres the offset of z left by the start decays slowly: give more
+  cycles there.
+
+Failures: the result's ``status`` is ``Status.FOUND`` or ``Status.SOLVER_FAILED`` (diffrax
+did not succeed, or the peak force or the energy is not finite; both are NaN then). With
+``throw`` the program raises at run time instead (:func:`harwing_jax.status.error_if`).
+Bad inputs given as Python or NumPy numbers are refused before anything is traced
+(:func:`check_damper_loop_inputs`); JAX arrays are the caller's.
 
 Gradients go through diffrax (RecursiveCheckpointAdjoint, or ``adjoint=ForwardMode()`` for
 jax.jacfwd): the derivative of the discretised solution. Every float is made an array
@@ -64,9 +63,10 @@ from ..devices.mr_damper import (
     z_rate,
 )
 from ..params import MRDamper
-from ..rules import Integer, Real, is_tracer, require_x64, rule_of, unit_of
+from ..rules import Integer, Real, is_host_value, require_x64, rule_of, unit_of
+from ..status import Status, error_if
 
-__all__ = ["DamperLoop", "damper_loop"]
+__all__ = ["DamperLoop", "check_damper_loop_inputs", "damper_loop"]
 
 _TWO_PI = 2.0 * math.pi
 _CYCLES = Integer(1, 100_000)
@@ -104,35 +104,19 @@ class DamperLoop(eqx.Module):
     """Steps the solver took over all cycles, rejected ones included."""
     accepted_steps: Int[Array, ""]
     """Accepted steps over all cycles."""
-    result: diffrax.RESULTS
-    """diffrax's status of the solve."""
+    status: Int[Array, ""]
+    """``Status.FOUND`` when the solve succeeded and the peak and the energy are finite,
+    ``Status.SOLVER_FAILED`` otherwise (diffrax's step limit or a non-finite state)."""
     cycles: int = eqx.field(static=True)
     """Driven cycles; the last one is reported."""
 
     @property
     def ok(self) -> Bool[Array, ""]:
-        """True when the solve succeeded and the peak and the energy are finite."""
-        return (
-            (self.result == diffrax.RESULTS.successful)
-            & jnp.isfinite(self.peak_force_n)
-            & jnp.isfinite(self.energy_per_cycle_j)
-        )
-
-    def raise_if_failed(self) -> None:
-        """Outside a transformation: FloatingPointError naming the failure, if any."""
-        if bool(self.ok):
-            return
-        reason = diffrax.RESULTS[self.result]
-        if self.result == diffrax.RESULTS.successful:
-            reason = "the peak force or the energy is not finite"
-        raise FloatingPointError(
-            f"damper-loop: the solve failed after {int(self.solver_steps)} steps at "
-            f"amplitude {float(self.amplitude_m):g} m, {float(self.frequency_hz):g} Hz, "
-            f"{float(self.voltage_v):g} V: {reason.strip()}"
-        )
+        """The run succeeded (``status == Status.FOUND``)."""
+        return self.status == Status.FOUND
 
     def to_dict(self) -> dict:
-        """The JSON keys of ``harwing damper-loop`` (SPEC 10), plain Python numbers."""
+        """The JSON keys of ``harwing damper-loop`` (docs/conventions.md §9), plain numbers."""
         return {
             "peak_force_n": float(self.peak_force_n),
             "energy_per_cycle_j": float(self.energy_per_cycle_j),
@@ -223,8 +207,8 @@ class _Numerics(eqx.Module):
     max_steps: int
     cycles: int
     n_save: int
-    check: bool
-    """Raise inside the program on failure (used when the inputs are traced)."""
+    throw: bool
+    """Raise at run time on failure (:func:`harwing_jax.status.error_if`)."""
 
 
 @eqx.filter_jit
@@ -263,11 +247,10 @@ def _loop_core(mr, M, f, v, z0, u0, rtol, atol, numerics: _Numerics) -> DamperLo
     solved = sol.result == diffrax.RESULTS.successful
     peak = jnp.where(solved, peak, jnp.nan)
     energy = jnp.where(solved, energy, jnp.nan)
-    if numerics.check:
-        failed = ~(solved & jnp.isfinite(peak) & jnp.isfinite(energy))
-        msg = "damper-loop: the solve failed (step limit or non-finite state)"
-        peak = eqx.error_if(peak, failed, msg)
-        energy = eqx.error_if(energy, failed, msg)
+    ok = solved & jnp.isfinite(peak) & jnp.isfinite(energy)
+    status = jnp.where(ok, Status.FOUND, Status.SOLVER_FAILED).astype(jnp.int32)
+    if numerics.throw:
+        peak, energy = error_if((peak, energy), status)
     return DamperLoop(
         peak_force_n=peak,
         energy_per_cycle_j=energy,
@@ -282,7 +265,7 @@ def _loop_core(mr, M, f, v, z0, u0, rtol, atol, numerics: _Numerics) -> DamperLo
         voltage_v=v,
         solver_steps=sol.stats["num_steps"],
         accepted_steps=sol.stats["num_accepted_steps"],
-        result=sol.result,
+        status=status,
         cycles=cycles,
     )
 
@@ -291,28 +274,71 @@ def _check_mr(mr) -> None:
     if not isinstance(mr, MRDamper):
         raise ValueError(f"mr must be an MRDamper, got {type(mr).__name__}")
     for field in dataclasses.fields(mr):
-        rule = rule_of(field)
-        if rule is not None:
+        rule, value = rule_of(field), getattr(mr, field.name)
+        if rule is not None and is_host_value(value):
             # one damper per loop (vmap for a batch): every leaf a finite scalar in range
-            rule.check(f"mr.{field.name}", getattr(mr, field.name), unit_of(field))
-
-
-def _concrete(value) -> float | None:
-    return None if is_tracer(value) else float(np.asarray(value))
+            rule.check(f"mr.{field.name}", value, unit_of(field))
 
 
 def _default_max_steps(mr: MRDamper, amplitude, cycles: int, rtol) -> int:
     """A step bound from the stability-limited count (2.3 M A/z_u per cycle, plus the
     steps near the reversals), with a margin of 4; a power of two and at least 2^16, so
     that strokes up to a few cm share one compiled program."""
-    try:
-        z_u = float(saturation_z(mr))
+    if all(is_host_value(x) for x in (mr.A, mr.gamma, mr.beta, mr.n, amplitude)):
+        with jax.ensure_compile_time_eval():  # host numbers, also inside a user's jit
+            z_u = float(saturation_z(mr))
         ratio = float(mr.A) * float(amplitude) / z_u
-    except (TypeError, jax.errors.ConcretizationTypeError):
-        ratio = 1000.0  # traced: room for about 4 cm of the paper's damper
-    tight = max(1.0, -math.log10(float(rtol) if _concrete(rtol) is not None else 1e-10) - 5)
+    else:
+        ratio = 1000.0  # JAX arrays: room for about 4 cm of the paper's damper
+    tight = max(1.0, -math.log10(float(rtol) if is_host_value(rtol) else 1e-10) - 5)
     per_cycle = 3.0 * ratio + 40.0 * tight
     return min(1 << 26, 1 << max(16, math.ceil(math.log2(4.0 * cycles * per_cycle))))
+
+
+def check_damper_loop_inputs(
+    mr: MRDamper,
+    amplitude,
+    frequency,
+    voltage,
+    cycles: int = 4,
+    *,
+    z0=0.0,
+    u0=None,
+    rtol=1e-10,
+    atol=1e-10,
+    n_save: int = 1024,
+    max_steps: int | None = None,
+) -> tuple[int, int, int]:
+    """Check the inputs of :func:`damper_loop` on the host: ValueError naming the argument
+    (ranges in :func:`damper_loop`). Values given as Python or NumPy numbers are checked;
+    JAX arrays are not read back. Returns (cycles, n_save, max_steps), the step bound
+    defaulted."""
+    require_x64()
+    _check_mr(mr)
+    for name, value, rule, unit in (
+        ("amplitude", amplitude, Real(gt=0), "m"),
+        ("frequency", frequency, Real(gt=0), "Hz"),
+        ("z0", z0, Real(), "m"),
+        ("u0", u0, Real(ge=0), "V"),
+        ("rtol", rtol, _TOLERANCE, ""),
+        ("atol", atol, _TOLERANCE, ""),
+    ):
+        if is_host_value(value):
+            rule.check(name, value, unit)
+    if is_host_value(voltage):
+        if is_host_value(mr.v_max):
+            v_max = float(mr.v_max)
+            try:
+                Real(ge=0, le=v_max).check("voltage", voltage, "V")
+            except ValueError as e:
+                raise ValueError(f"{e}; {v_max!r} V is dampers.v_max") from None
+        else:
+            Real(ge=0).check("voltage", voltage, "V")
+    cycles = _CYCLES.check("cycles", cycles)
+    n_save = _N_SAVE.check("n_save", n_save)
+    if max_steps is None:
+        max_steps = _default_max_steps(mr, amplitude, cycles, rtol)
+    return cycles, n_save, _MAX_STEPS.check("max_steps", max_steps)
 
 
 def damper_loop(
@@ -336,57 +362,43 @@ def damper_loop(
     z = z0 (default 0) and u = u0 (default v), for ``cycles`` cycles; the last is reported
     with ``n_save + 1`` points.
 
-    Ranges (ValueError naming the argument otherwise, before any jitted work): amplitude
-    M > 0 (m) and frequency f > 0 (Hz), finite; voltage v in [0, mr.v_max] (V; the driver's
-    range, TOML ``dampers.v_max``, since the Bouc-Wen fit holds only there); cycles an int in
+    Ranges (ValueError naming the argument otherwise, before any jitted work, for values
+    given as Python or NumPy numbers: :func:`check_damper_loop_inputs`): amplitude M > 0 (m)
+    and frequency f > 0 (Hz), finite; voltage v in [0, mr.v_max] (V; the driver's range,
+    TOML ``dampers.v_max``, since the Bouc-Wen fit holds only there); cycles an int in
     [1, 100000]; rtol and atol in (0, 1); the leaves of ``mr`` finite scalars within their
-    rules (one damper per call: vmap for a batch). Values traced under a transformation
-    cannot be checked and pass.
+    rules (one damper per call: vmap for a batch).
 
     ``max_steps`` defaults to a bound from the stiffness estimate (module docstring). With
-    ``throw`` a failed solve raises FloatingPointError("damper-loop: ...") (under jit, grad
-    or vmap, where the status is not known in Python, the check runs inside the program
-    via ``eqx.error_if`` and JAX raises a RuntimeError with that message); with
-    ``throw=False`` it is reported in ``result``/``ok`` with NaN peak and energy, so that
+    ``throw`` (the default) a failed solve raises at run time (``equinox.EquinoxRuntimeError``
+    with the message of ``Status.SOLVER_FAILED``; under jit, grad and vmap too); with
+    ``throw=False`` it is reported in ``status`` (``ok``) with NaN peak and energy, so that
     one bad member does not stop a batch.
     """
-    require_x64()
-    _check_mr(mr)
-    Real(gt=0).check("amplitude", amplitude, "m")
-    Real(gt=0).check("frequency", frequency, "Hz")
-    v_max = _concrete(mr.v_max)
-    if v_max is None:
-        Real(ge=0).check("voltage", voltage, "V")
-    elif not is_tracer(voltage):
-        try:
-            Real(ge=0, le=v_max).check("voltage", voltage, "V")
-        except ValueError as e:
-            raise ValueError(f"{e}; {v_max!r} V is dampers.v_max") from None
-    Real().check("z0", z0, "m")
-    if u0 is not None:
-        Real(ge=0).check("u0", u0, "V")
-    cycles = _CYCLES.check("cycles", cycles)
-    n_save = _N_SAVE.check("n_save", n_save)
-    _TOLERANCE.check("rtol", rtol)
-    _TOLERANCE.check("atol", atol)
-    if max_steps is None:
-        max_steps = _default_max_steps(mr, amplitude, cycles, rtol)
-    max_steps = _MAX_STEPS.check("max_steps", max_steps)
+    cycles, n_save, max_steps = check_damper_loop_inputs(
+        mr,
+        amplitude,
+        frequency,
+        voltage,
+        cycles,
+        z0=z0,
+        u0=u0,
+        rtol=rtol,
+        atol=atol,
+        n_save=n_save,
+        max_steps=max_steps,
+    )
 
     def f64(a):
         return jnp.asarray(a, dtype=float)
 
     floats = [amplitude, frequency, voltage, z0, voltage if u0 is None else u0, rtol, atol]
-    traced = any(is_tracer(a) for a in jax.tree_util.tree_leaves((mr, floats)))
     numerics = _Numerics(
         solver=diffrax.Tsit5() if solver is None else solver,
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
         max_steps=max_steps,
         cycles=cycles,
         n_save=n_save,
-        check=bool(throw) and traced,
+        throw=bool(throw),
     )
-    res = _loop_core(jax.tree_util.tree_map(f64, mr), *map(f64, floats), numerics)
-    if throw and not traced:
-        res.raise_if_failed()
-    return res
+    return _loop_core(jax.tree_util.tree_map(f64, mr), *map(f64, floats), numerics)

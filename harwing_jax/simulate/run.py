@@ -14,7 +14,8 @@ a PID step-size controller: the fast dynamics are dissipative, bounded and switc
 with the stroke rate, so an explicit method whose steps the error controller shortens where
 z turns is cheaper than an implicit one that factorises a Jacobian every step, and the
 tests show convergence by halving the tolerances and the sample period. Nothing inside is
-thrown: a failed segment sets the status, and :func:`simulate` reports it.
+thrown: a failed segment sets the status, and
+:func:`harwing_jax.services.timedomain.simulate` reports it.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ..control.loop import ClosedLoop
+from ..status import Status
 
 __all__ = [
     "DIVERGED_ENERGY_RATIO",
@@ -73,6 +75,16 @@ class History(eqx.Module):
     DIVERGED_ENERGY_RATIO times its initial value; the run stops there (states held), an
     unambiguous instability."""
 
+    @property
+    def status(self) -> Int[Array, ""]:
+        """:class:`~harwing_jax.status.Status` of the run: SOLVER_FAILED, DIVERGED (stopped,
+        an answer: the run is unstable) or FOUND (ran to the end)."""
+        return jnp.where(
+            self.failed_segment > 0,
+            Status.SOLVER_FAILED,
+            jnp.where(self.diverged_segment > 0, Status.DIVERGED, Status.FOUND),
+        )
+
 
 def _vector_field(t, y, args):
     loop, speed, A, held = args
@@ -90,22 +102,33 @@ def run(
     rtol: float,
     atol: float,
     max_steps: int = 4096,
+    solver: diffrax.AbstractSolver | None = None,
+    stepsize_controller: diffrax.AbstractStepSizeController | None = None,
+    adjoint: diffrax.AbstractAdjoint | None = None,
 ) -> History:
     """Integrate ``loop`` at airspeed ``speed`` (m/s) from plant state ``x0`` with the
     devices and the controller at rest, for ``duration`` s.
 
     ``loop``'s controller should be fixed at this speed (``controller.at_speed``) so that no
-    Riccati equation is solved inside the right-hand side; :func:`harwing_jax.api.simulate`
-    does that. Pure and traceable: it vmaps over speeds and differentiates (the adjoint is
-    diffrax's recursive checkpointing). Settings (duration, rates, tolerances) are static.
+    Riccati equation is solved inside the right-hand side; :func:`replace_controller` does
+    that. Pure and traceable: it vmaps over speeds and differentiates. Settings (duration,
+    rates, tolerances, ``max_steps``) are static.
+
+    The integrator is diffrax's: ``solver`` (default Tsit5), ``stepsize_controller``
+    (default a PID controller at ``rtol``/``atol``; one given here replaces both) and
+    ``adjoint`` (default recursive checkpointing; ``diffrax.ForwardMode()`` for forward-mode
+    gradients, ``diffrax.RecursiveCheckpointAdjoint(checkpoints=n)`` to bound memory).
     """
     n_seg = int(round(duration * sample_rate))
     dt = duration / n_seg
     A = loop.plant.state_matrix(speed)
     y0 = loop.initial_state(x0)
     term = diffrax.ODETerm(_vector_field)
-    solver = diffrax.Tsit5()
-    controller = diffrax.PIDController(rtol=rtol, atol=atol)
+    solver = diffrax.Tsit5() if solver is None else solver
+    if stepsize_controller is None:
+        stepsize_controller = diffrax.PIDController(rtol=rtol, atol=atol)
+    if adjoint is None:
+        adjoint = diffrax.RecursiveCheckpointAdjoint()
 
     W = loop.plant.structural_energy_weight()
 
@@ -126,7 +149,8 @@ def run(
             None,
             y,
             args=(loop, speed, A, loop.moments(speed, y)[0]),
-            stepsize_controller=controller,
+            stepsize_controller=stepsize_controller,
+            adjoint=adjoint,
             max_steps=max_steps,
             throw=False,
             saveat=diffrax.SaveAt(t1=True),

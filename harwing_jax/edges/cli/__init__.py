@@ -1,4 +1,4 @@
 """The ``harwing`` command, one module per command family."""
 
-from .main import build_parser as build_parser
-from .main import main as main
+from .app import build_parser as build_parser
+from .app import main as main

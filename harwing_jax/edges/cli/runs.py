@@ -1,11 +1,13 @@
-"""The time-domain subcommands of ``harwing`` (``simulate``, ``damper-loop``) and the
-semi-active branch of ``flutter``; :mod:`harwing_jax.cli` owns the parser and exit codes."""
+"""The time-domain commands of ``harwing`` (``simulate``, ``damper-loop``) and the
+semi-active branch of ``flutter``."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["add_parsers", "cmd_damper_loop", "cmd_simulate", "flutter_nonlinear"]
+from .common import add_common, design, load, progress, write
+
+__all__ = ["COMMANDS", "add_parsers", "cmd_damper_loop", "cmd_simulate", "flutter_nonlinear"]
 
 GROWTH_HELP = (
     "growth_rate_per_s is d ln E/dt of the structural-energy envelope E over the last half "
@@ -13,7 +15,7 @@ GROWTH_HELP = (
 )
 
 
-def add_parsers(sub, common, control_names) -> None:
+def add_parsers(sub, scheme_names) -> None:
     p = sub.add_parser(
         "simulate",
         help="closed-loop time histories at one speed (diffrax)",
@@ -23,20 +25,20 @@ def add_parsers(sub, common, control_names) -> None:
         + ". A run whose energy exceeds 100 times its initial value is stopped and reported "
         "as diverged (growth_rate_per_s null). A solver failure exits 3.",
     )
-    common(p)
+    add_common(p)
     p.add_argument("--speed", type=float, required=True, help="airspeed U, m/s")
-    p.add_argument("--control", default="none", choices=control_names)
+    p.add_argument("--control", default="none", choices=scheme_names)
     p.add_argument("--duration", type=float, help="s (default simulation.duration)")
 
     p = sub.add_parser("damper-loop", help="steady hysteresis loop of one MR damper")
-    common(p)
+    add_common(p)
     p.add_argument("--amplitude", type=float, required=True, help="stroke amplitude M, m")
     p.add_argument("--frequency", type=float, required=True, help="drive frequency, Hz")
     p.add_argument("--voltage", type=float, required=True, help="command, V (0..dampers.v_max)")
     p.add_argument("--cycles", type=int, default=4, help="cycles driven; the last is reported")
 
 
-def flutter_nonlinear(args, cfg, design: dict, write, progress) -> dict:
+def flutter_nonlinear(args, cfg) -> dict:
     """``flutter --control clipped|mr-off|mr-on``: growth rates on a grid, then bisection."""
     from ...services.timedomain import semi_active_flutter
 
@@ -56,11 +58,11 @@ def flutter_nonlinear(args, cfg, design: dict, write, progress) -> dict:
         "flutter_speed_m_s": rep.flutter_speed_m_s,
         "flutter_frequency_hz": None,
         "divergence_speed_m_s": None,
-        "criterion": "growth rate of the structural-energy envelope >= 0 (SPEC 8)",
+        "criterion": "growth rate of the structural-energy envelope >= 0 (docs/conventions.md §8)",
         "bracket_m_s": rep.bracket_m_s,
         "grid_m_s": rep.grid_m_s,
         "growth_rates_per_s": [None if not np.isfinite(g) else g for g in rep.growth_rates_per_s],
-        **design,
+        **design(cfg),
     }
     if args.out:
         write(
@@ -73,7 +75,7 @@ def flutter_nonlinear(args, cfg, design: dict, write, progress) -> dict:
     return result
 
 
-def cmd_simulate(args, load, write, progress) -> dict:
+def cmd_simulate(args) -> dict:
     from ...services.timedomain import simulate
 
     cfg = load(args)
@@ -111,19 +113,33 @@ def cmd_simulate(args, load, write, progress) -> dict:
     return result
 
 
-def cmd_damper_loop(args, load, write) -> dict:
-    from ..plots import save_damper_loop_figure
+def cmd_damper_loop(args) -> dict:
+    from ...services.prepare import raise_for
     from ...simulate import damper_loop
+    from ..plots import save_damper_loop_figure
 
     cfg = load(args)
-    run = damper_loop(cfg.mr, args.amplitude, args.frequency, args.voltage, args.cycles)
+
+    def loop(voltage):
+        # throw=False: the status comes back, and a failure is an exception here (exit 3).
+        run = damper_loop(
+            cfg.mr, args.amplitude, args.frequency, voltage, args.cycles, throw=False
+        )
+        where = (
+            f"after {int(run.solver_steps)} steps (damper-loop at amplitude "
+            f"{args.amplitude:g} m, {args.frequency:g} Hz, {float(voltage):g} V)"
+        )
+        raise_for(run.status, where)
+        return run
+
+    run = loop(args.voltage)
     result = {"preset": cfg.name, **run.to_dict()}
     if args.out:
-        loops = {
-            v: damper_loop(cfg.mr, args.amplitude, args.frequency, v, args.cycles)
-            for v in np.linspace(0.0, float(cfg.mr.v_max), 5)
-        }
+        loops = {v: loop(v) for v in np.linspace(0.0, float(cfg.mr.v_max), 5)}
         title = f"{cfg.name}: M = {args.amplitude:g} m, {args.frequency:g} Hz"
         result["figures"] = [save_damper_loop_figure(args.out, loops, title=title).name]
         write(args.out, cfg, result, **run.histories())
     return result
+
+
+COMMANDS = {"simulate": cmd_simulate, "damper-loop": cmd_damper_loop}

@@ -1,0 +1,113 @@
+"""The ``harwing`` command: the parser of every command family, and the one place where
+a command's result is printed and its exception becomes an exit code.
+
+Exit codes: 0 success; 2 invalid input (one line on stderr naming the key); 3 numerical
+failure; 130 interrupted (:func:`.common.exit_code`). With ``--json`` stdout carries exactly
+one JSON object; progress goes to stderr.
+
+This is the edge where names become objects: control schemes are looked up by name here,
+and the library's messages, which name configuration keys (``flutter.speed_min``), gain the
+flag that set the key (``--speed-min``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from . import analyses, jobs, runs
+from .common import Parser, exit_code, progress, with_flags
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+
+def build_parser() -> Parser:
+    from ...control import SCHEME_NAMES
+
+    parser = Parser(
+        prog="harwing",
+        description="Flutter of a high-aspect-ratio wing with aileron and hinge dampers.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    analyses.add_parsers(sub, SCHEME_NAMES)
+    runs.add_parsers(sub, SCHEME_NAMES)
+    jobs.add_parsers(sub)
+    return parser
+
+
+COMMANDS = {**analyses.COMMANDS, **runs.COMMANDS, **jobs.COMMANDS}
+
+
+def _human(command: str, result: dict) -> str:
+    """A result for a person: the reproduction table, or one ``key: value`` per line."""
+    if command == "reproduce":
+        return jobs.summary_text(result)
+    lines = []
+    for k, v in result.items():
+        if isinstance(v, dict):
+            lines.append(f"{k}:")
+            lines.extend(f"  {kk}: {vv}" for kk, vv in v.items())
+        else:
+            lines.append(f"{k}: {v}")
+    return "\n".join(lines)
+
+
+def _run(args) -> dict:
+    """The command, with ``--out`` checked first and written all at once: outputs go to a
+    temporary sibling that replaces nothing until the command has succeeded."""
+    if not getattr(args, "out", None):
+        return COMMANDS[args.command](args)
+    from ..io import Staged
+
+    final = args.out
+    with Staged(final) as tmp:
+        args.out = str(tmp)
+        try:
+            result = COMMANDS[args.command](args)
+        finally:
+            args.out = final
+    return result
+
+
+def _message(error: BaseException, args) -> str:
+    """The one line a failed command prints after its name."""
+    if isinstance(error, KeyboardInterrupt):
+        return "interrupted"
+    if isinstance(error, ValueError):
+        return with_flags(str(error), args)
+    if isinstance(error, OSError):
+        where = f" {error.filename}" if getattr(error, "filename", None) else ""
+        return f"--out: cannot write{where}: {error.strerror or error}"
+    return f"numerical failure: {error}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    import jax
+
+    from ...services.resources import enable_compilation_cache
+
+    jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()
+    t0 = time.perf_counter()
+    try:
+        result = _run(args)
+    except (KeyboardInterrupt, ValueError, OSError, ArithmeticError) as e:
+        print(f"harwing {args.command}: {_message(e, args)}", file=sys.stderr)
+        return exit_code(e)
+    from ..io import jsonable
+
+    if getattr(args, "out", None):
+        progress(f"wrote {args.out}")
+    result = jsonable(result)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(_human(args.command, result))
+    progress(f"done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

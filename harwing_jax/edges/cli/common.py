@@ -1,0 +1,165 @@
+"""What every ``harwing`` command shares: the parser's options, loading the configuration,
+progress, writing ``--out``, naming flags in messages, and the exit codes.
+
+Exit codes: 0 success; 2 invalid input (one line on stderr naming the key); 3 numerical
+failure; 130 interrupted. :func:`exit_code` is the one place an exception becomes one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+import numpy as np
+
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "EXIT_INVALID",
+    "EXIT_NUMERICAL",
+    "FLAGS",
+    "Once",
+    "Parser",
+    "add_common",
+    "add_range",
+    "design",
+    "exit_code",
+    "load",
+    "out_dir",
+    "progress",
+    "with_flags",
+    "write",
+]
+
+EXIT_INVALID = 2
+EXIT_NUMERICAL = 3
+EXIT_INTERRUPTED = 130
+
+# Keys or argument names in library messages, and the flags that set them.
+FLAGS = {
+    "flutter.speed_min": "--speed-min",
+    "flutter.speed_max": "--speed-max",
+    "devices": "--devices",
+    "target_speed": "--target-flutter-speed",
+    "amplitude": "--amplitude",
+    "frequency": "--frequency",
+    "voltage": "--voltage",
+    "cycles": "--cycles",
+    "speed": "--speed",
+    "simulation.duration": "--duration",
+    "sets": "--set",
+    "out": "--out",
+}
+"""A dotted key is named wherever it appears; an argument name (no dot: ``speed``, ``out``)
+only where a message starts with it, since the same word also occurs in prose."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own exit code 2 is ours too; keep one line
+        self.exit(EXIT_INVALID, f"{self.prog}: {message}\n")
+
+
+class Once(argparse.Action):
+    """An option that may be given once: a second value would silently replace the first."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if getattr(namespace, self.dest) is not None:
+            parser.error(f"{option_string} given twice; give it once")
+        setattr(namespace, self.dest, values)
+
+
+def out_dir(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a directory, got an empty string")
+    return text
+
+
+def add_common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007") -> None:
+    p.add_argument(
+        "--preset", default=default_preset, help=f"base preset (default {default_preset})"
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        action=Once,
+        help="TOML file; may name its base preset (once)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override one key (VALUE is TOML), applied last; repeatable",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        type=out_dir,
+        help="write figures, arrays.npz, result.json and the resolved config.toml",
+    )
+
+
+def add_range(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--speed-min", type=float, help="lowest searched speed, m/s (flutter.speed_min)"
+    )
+    p.add_argument(
+        "--speed-max", type=float, help="highest searched speed, m/s (flutter.speed_max)"
+    )
+
+
+def load(args):
+    """The validated Config of the command line; --speed-min/--speed-max become
+    flutter.speed_min/speed_max, so config.toml records the range that ran."""
+    from ...config import load_config
+
+    sets = list(args.sets)
+    for flag, key in (("speed_min", "flutter.speed_min"), ("speed_max", "flutter.speed_max")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            sets.append(f"{key}={value!r}")
+    return load_config(args.preset, args.config, sets)
+
+
+def progress(msg: str) -> None:
+    print(f"[harwing] {msg}", file=sys.stderr, flush=True)
+
+
+def design(cfg) -> dict:
+    return {
+        "damper_positions_m": np.asarray(cfg.dampers.positions).tolist(),
+        "viscous_size": np.asarray(cfg.dampers.viscous_size).tolist(),
+    }
+
+
+def write(out, cfg, result, **arrays) -> None:
+    from ...config import to_toml
+    from ..io import write_run
+
+    write_run(out, result, to_toml(cfg), **arrays)
+
+
+def with_flags(message: str, args) -> str:
+    """Name the flag beside each key that the user set through one."""
+    for key, flag in FLAGS.items():
+        dest = flag.lstrip("-").replace("-", "_")
+        if getattr(args, dest, None) is None and dest != "devices":
+            continue
+        k = re.escape(key)
+        pattern = rf"(?<![\w.-]){k}(?![\w])" if "." in key else rf"^{k}(?=[:=\[ ])"
+        message = re.sub(pattern, f"{key} ({flag})", message)
+    return message
+
+
+def exit_code(error: BaseException) -> int | None:
+    """The exit code of a command that raised ``error``; None for an error that is a bug
+    (it propagates with its traceback)."""
+    if isinstance(error, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    if isinstance(error, ValueError | OSError):  # invalid input, or an unwritable --out
+        return EXIT_INVALID
+    if isinstance(error, ArithmeticError):  # FloatingPointError, NumericalFailure included
+        return EXIT_NUMERICAL
+    return None

@@ -1,0 +1,53 @@
+"""The long jobs of ``harwing``: ``reproduce`` (the paper's figures and the comparison
+table) and ``benchmark`` (timings against the NumPy/SciPy baseline)."""
+
+from __future__ import annotations
+
+from .common import add_common, load, progress
+
+__all__ = ["COMMANDS", "add_parsers", "summary_text"]
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser(
+        "benchmark",
+        help="time this code against the NumPy/SciPy baseline on the same matrices",
+        description="Ratios are the baseline's time over this code's (medians, one "
+        "process; this code's first, checked call is its warm-up). Every pair is checked "
+        "to agree first; rows ending in _strip_form run the baseline on the paper's larger "
+        "strip-lag matrices.",
+    )
+    p.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+    p = sub.add_parser(
+        "reproduce",
+        help="regenerate the paper's figures and the comparison table",
+        description="Recomputes every number of the reproduction table and writes report.md, "
+        "result.json, config.toml, arrays.npz and the figures (fig3/, literal/, "
+        "time_*/) into --out (default harwing-results); prints the table.",
+    )
+    add_common(p)
+    p.set_defaults(out="harwing-results")
+
+
+def cmd_reproduce(args) -> dict:
+    from ..reproduce import reproduce
+
+    return reproduce(load(args), args.out, progress=progress)
+
+
+def cmd_benchmark(args) -> dict:
+    from ..benchmark import run
+
+    return run(quick=args.quick, progress=progress)
+
+
+def summary_text(result: dict) -> str:
+    """The reproduction table, as ``reproduce`` prints it for a person."""
+    from ..reproduce import summary_text as table
+
+    return table(result)
+
+
+COMMANDS = {"benchmark": cmd_benchmark, "reproduce": cmd_reproduce}

@@ -1,0 +1,129 @@
+"""Time-domain runs of a closed loop as pure programs: the initial condition, one run, and
+the growth rates of runs over a grid of speeds (docs/conventions.md §8).
+
+The loop is built on the modal lag realization (the same motion as the paper's strip lag
+states, from 4 n_dof instead of 2 (n_dof + n_strips) states), and the controller's design is
+fixed at the run's speed before the integration, so that no Riccati equation is solved
+inside the right-hand side.
+"""
+
+from __future__ import annotations
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float, Int
+
+from ..control import AbstractScheme, ClosedLoop, build_loop
+from ..model import Plant, assemble
+from ..params import Parameters
+from ..simulate import History, growth_rate, replace_controller, run
+
+__all__ = [
+    "RunOptions",
+    "closed_loop_run",
+    "growth_rates",
+    "initial_state",
+    "run_loop",
+    "uncontrolled_plant",
+]
+
+
+class RunOptions(eqx.Module):
+    """How a run is integrated; every field is a setting (a new value compiles anew)."""
+
+    duration: float = eqx.field(static=True)
+    """s."""
+    sample_rate: float = eqx.field(static=True)
+    """Hz: the controller's sample-and-hold rate, and the saved grid."""
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-10)
+    max_steps: int = eqx.field(static=True, default=4096)
+    """Solver steps per sample period."""
+    solver: diffrax.AbstractSolver | None = None
+    """None: Tsit5."""
+    stepsize_controller: diffrax.AbstractStepSizeController | None = None
+    """None: a PID controller at rtol/atol."""
+    adjoint: diffrax.AbstractAdjoint | None = None
+    """None: recursive checkpointing (reverse mode); ``diffrax.ForwardMode()`` for forward."""
+
+
+def uncontrolled_plant(parameters: Parameters) -> Plant:
+    """The plant the time domain integrates (modal lag states), before any device."""
+    return assemble(parameters, "modal")
+
+
+def initial_state(
+    plant: Plant, reference_speed: Float[Array, ""], aileron: Float[Array, ""]
+) -> Float[Array, " n_states"]:
+    """The critical eigenvector of ``plant`` (uncontrolled) at ``reference_speed`` (m/s),
+    real part with the phase that makes the tip aileron deflection real, scaled to
+    ``aileron`` (rad) there. Plant state only; devices and controller start at rest.
+
+    The critical eigenvector is the oscillatory one with the largest real part. Not finite
+    where that mode does not move the tip aileron (nothing to scale it by): the caller
+    checks."""
+    lam, vectors = jnp.linalg.eig(plant.state_matrix(reference_speed))
+    oscillatory = jnp.abs(lam.imag) > 1e-9 * jnp.abs(lam)
+    v = vectors[:, jnp.argmax(jnp.where(oscillatory, lam.real, -jnp.inf))]
+    tip = plant.tip_aileron @ v[plant.q]
+    return jnp.real(v / tip) * aileron
+
+
+def _integrate(loop, speed, x0, options: RunOptions) -> History:
+    return run(
+        loop,
+        speed,
+        x0,
+        duration=options.duration,
+        sample_rate=options.sample_rate,
+        rtol=options.rtol,
+        atol=options.atol,
+        max_steps=options.max_steps,
+        solver=options.solver,
+        stepsize_controller=options.stepsize_controller,
+        adjoint=options.adjoint,
+    )
+
+
+def run_loop(
+    loop: ClosedLoop, speed: Float[Array, ""], x0: Float[Array, " n"], options: RunOptions
+) -> History:
+    """One run of ``loop`` at ``speed`` (m/s) from plant state ``x0``, its controller's
+    design fixed at that speed first."""
+    return _integrate(replace_controller(loop, speed), speed, x0, options)
+
+
+def closed_loop_run(
+    parameters: Parameters,
+    scheme: AbstractScheme,
+    speed: Float[Array, ""],
+    x0: Float[Array, " n"],
+    options: RunOptions,
+) -> tuple[History, Float[Array, ""]]:
+    """One run of ``parameters`` closed by ``scheme`` and its energy growth rate (1/s; +inf
+    where it diverged, NaN where the solver failed: ``History.status`` says which)."""
+    history = run_loop(build_loop(parameters, scheme, "modal"), speed, x0, options)
+    return history, growth_rate(history)
+
+
+def growth_rates(
+    parameters: Parameters,
+    scheme: AbstractScheme,
+    speeds: Float[Array, " n"],
+    x0: Float[Array, " m"],
+    options: RunOptions,
+) -> tuple[Float[Array, " n"], Int[Array, " n"]]:
+    """Energy growth rates (1/s) of runs at each speed, side by side, and their statuses."""
+    loop = build_loop(parameters, scheme, "modal")
+    # The designs one speed at a time (LAPACK inside: see harwing_jax.services.batch on
+    # jaxlib's CPU pool), then the runs side by side: their right-hand sides are matrix-
+    # vector products only.
+    loops = jax.lax.map(lambda u: replace_controller(loop, u), speeds)
+
+    def one(loop_u, u):
+        h = _integrate(loop_u, u, x0, options)
+        return growth_rate(h), h.status
+
+    return jax.vmap(one)(loops, speeds)
