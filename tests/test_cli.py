@@ -357,6 +357,23 @@ def test_reproduce_control_stage_without_an_uncontrolled_flutter_point(monkeypat
     assert results["passive"] == api.flutter(cfg, "passive").to_dict()
 
 
+def test_reproduce_semi_active_speeds_hold_their_pins(reproduce_run):
+    """The growth-rate flutter speeds of the MR schemes are those of the code before the
+    time domain stood on its own programs, to the bisection tolerance."""
+    import json
+    import pathlib
+
+    from harwing_jax.services.timedomain import BISECTION_TOLERANCE
+
+    pins = json.loads(
+        (pathlib.Path(__file__).parent / "data" / "semi_active_pins.json").read_text()
+    )
+    _, r = reproduce_run
+    for name, pinned in pins["flutter_speed_m_s"].items():
+        got = r["control"][name]["flutter_speed_m_s"]
+        assert abs(got - pinned) <= BISECTION_TOLERANCE, (name, got, pinned)
+
+
 def test_reproduce_figures(reproduce_run):
     out, r = reproduce_run
     for name in FIGURES:
