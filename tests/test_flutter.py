@@ -287,8 +287,9 @@ def test_frequency_gradient_matches_finite_differences():
         return programs.flutter_point(c.parameters, scheme_named("none"), search).flutter_frequency
 
     rho = cfg.air.density
-    ad = float(jax.grad(freq)(rho))
-    fd = _richardson(lambda v: float(freq(jnp.asarray(v))), float(rho), 1e-3)
+    ad = float(jax.jit(jax.grad(freq))(rho))
+    freq_jit = jax.jit(freq)
+    fd = _richardson(lambda v: float(freq_jit(jnp.asarray(v))), float(rho), 1e-3)
     assert abs(ad - fd) < 1e-6 * abs(fd)
 
 
