@@ -16,7 +16,7 @@ import enum
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Int, PyTree
+from jaxtyping import Array, Int, PyTree
 
 __all__ = ["RESOLVED_DIGITS", "Status", "divergence_message", "error_if"]
 
@@ -85,12 +85,11 @@ def divergence_message(status: Status) -> str:
     return _DIVERGENCE_NO_CROSSING if status == Status.NO_CROSSING else status.message
 
 
-def error_if(x: PyTree, status: Int[Array, ""], *, also: Bool[Array, ""] | None = None):
-    """``x``, raising at run time if ``status`` is a failure (and ``also`` holds, if given),
-    with the failure's message. Works under ``jit`` and ``vmap`` (``equinox.error_if``)."""
+def error_if(x: PyTree, status: Int[Array, ""]) -> PyTree:
+    """``x``, raising at run time if ``status`` is a failure, with the failure's message.
+    Works under ``jit`` and ``vmap`` (``equinox.branched_error_if``)."""
     failures = sorted(_FAILURES)
-    fail = jnp.any(jnp.stack([status == s for s in failures]), axis=0)
-    if also is not None:
-        fail = fail & also
-    index = jnp.argmax(jnp.stack([status == s for s in failures]), axis=0)
-    return eqx.branched_error_if(x, fail, index, [Status(s).message for s in failures])
+    hits = jnp.stack([status == s for s in failures])
+    return eqx.branched_error_if(
+        x, jnp.any(hits, axis=0), jnp.argmax(hits, axis=0), [s.message for s in failures]
+    )

@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 from harwing_jax import presets  # noqa: E402
 from harwing_jax.edges.plots import save_sweep_figures  # noqa: E402
 from harwing_jax.services import api  # noqa: E402
+from harwing_jax.services.sweep import sweep  # noqa: E402
 
 
 def main(out="studies/out/fig3"):
@@ -23,7 +24,7 @@ def main(out="studies/out/fig3"):
         (presets.hu_zhou_2007_literal(), np.linspace(0.01, 1.0, 300)),
     ):
         rep = api.flutter(cfg)
-        sw = api.sweep(cfg, speeds)
+        sw = sweep(cfg, speeds)
         paths = save_sweep_figures(
             f"{out}/{cfg.name}",
             np.asarray(sw.speeds),

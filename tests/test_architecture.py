@@ -25,7 +25,7 @@ from harwing_jax.control import (
 from harwing_jax.devices import AbstractHingeDevice, NoDevice, ViscousDamper
 from harwing_jax.edges import cli
 from harwing_jax.model import assemble, mode_shapes
-from harwing_jax.services import api, batch, calibration, timedomain
+from harwing_jax.services import api, batch, calibration, sweep, timedomain
 
 from helpers import as_arrays, with_dampers, with_model
 
@@ -210,15 +210,15 @@ def test_each_entry_point_validates_once(monkeypatch):
         (lambda: api.flutter(presets.hu_zhou_2007(), speed_max=[40.0]), "flutter.speed_max"),
         (lambda: api.flutter(presets.hu_zhou_2007(), control=None), "control"),
         (lambda: api.flutter("hu-zhou-2007"), "config"),
-        (lambda: api.sweep(presets.hu_zhou_2007(), "fast"), "speeds"),
-        (lambda: api.sweep(presets.hu_zhou_2007(), [1.0, 2.0], devices=1.5), "devices"),
+        (lambda: sweep.sweep(presets.hu_zhou_2007(), "fast"), "speeds"),
+        (lambda: sweep.sweep(presets.hu_zhou_2007(), [1.0, 2.0], devices=1.5), "devices"),
         (lambda: calibration.calibrate(presets.hu_zhou_2007_literal(), "12.5"), "target_speed"),
         (lambda: calibration.calibrate(presets.hu_zhou_2007_literal(), 10**400), "target_speed"),
         (lambda: api.flutter(presets.hu_zhou_2007(), control=["passive"]), "control"),
         (lambda: api.flutter(presets.hu_zhou_2007(), control="clipped"), "control"),
-        (lambda: api.sweep(presets.hu_zhou_2007(), [10**400, 1.0]), "speeds"),
-        (lambda: api.sweep(presets.hu_zhou_2007(), [[1.0], [2.0, 3.0]]), "speeds"),
-        (lambda: api.sweep(presets.hu_zhou_2007(), [[1.0, 2.0], [3.0, 4.0]]), "speeds"),
+        (lambda: sweep.sweep(presets.hu_zhou_2007(), [10**400, 1.0]), "speeds"),
+        (lambda: sweep.sweep(presets.hu_zhou_2007(), [[1.0], [2.0, 3.0]]), "speeds"),
+        (lambda: sweep.sweep(presets.hu_zhou_2007(), [[1.0, 2.0], [3.0, 4.0]]), "speeds"),
         (lambda: batch.vary(presets.hu_zhou_2007(), 3, [1.0, 1.1]), "name"),
         (lambda: batch.vary(presets.hu_zhou_2007(), "air.density", "a"), "values"),
         (lambda: timedomain.growth_rates(presets.hu_zhou_2007(), "a"), "speeds"),

@@ -19,10 +19,10 @@ from harwing_jax.model.aerodynamics import JONES_POLES, JONES_WEIGHTS
 from harwing_jax.services.api import (
     flutter,
     flutter_speed_gradient,
-    sweep,
 )
 from harwing_jax.services.calibration import calibrate
 from harwing_jax.services.prepare import resolve_search
+from harwing_jax.services.sweep import sweep
 from harwing_jax.status import Status
 
 from helpers import as_arrays, with_model, with_wing
@@ -170,7 +170,7 @@ def test_sharded_sweep_matches_single_device():
     code = (
         "import jax; jax.config.update('jax_enable_x64', True);"
         "import numpy as np; from harwing_jax import presets;"
-        "from harwing_jax.services.api import sweep;"
+        "from harwing_jax.services.sweep import sweep;"
         "s = np.linspace(5, 20, 33); c = presets.hu_zhou_2007();"
         "a = np.asarray(sweep(c, s).eigenvalues);"
         "b = np.asarray(sweep(c, s, devices=2).eigenvalues);"

@@ -110,6 +110,49 @@ def _status(start_unstable, finite, out, lo):
     return jnp.where(finite, status, Status.NON_FINITE)
 
 
+def _flutter(frozen: PyTree, grid, finite, upper_growing, lo):
+    """The refined flutter crossing, its status and how far the eigen-solver's error could
+    move it (m/s)."""
+    flut = refine(
+        frozen, flutter_candidates(grid), lambda p: p.upper, start=finite & ~upper_growing
+    )
+    f_status = _status(upper_growing, finite, flut, lo)
+    slope = jnp.minimum(jnp.abs(flut.rate.real), jnp.abs(flut.slope))
+    spread = jax.lax.cond(
+        flut.probes > 0, noise, lambda *_: jnp.array(jnp.inf), frozen, flut.speed, flut.eigenvalue
+    )
+    uncertainty = spread / slope
+    resolved = uncertainty <= 10.0 ** (-RESOLVED_DIGITS) * flut.speed
+    # A crossing placed too loosely, or a refinement that ran out of steps amid the noise,
+    # is beyond what float64 eigen-analysis can resolve.
+    vague = (f_status == Status.FOUND) | (f_status == Status.NOT_CONVERGED)
+    f_status = jnp.where(vague & ~resolved, Status.UNRESOLVED, f_status)
+    return flut, f_status, uncertainty
+
+
+def _divergence(frozen: PyTree, grid, finite, real_growing):
+    """(speed, status, converged) of the first upward passage of a real root through zero."""
+    div = refine_determinant(frozen, divergence_candidates(grid), start=finite & ~real_growing)
+    d_status = jnp.where(
+        div.exhausted,
+        Status.STABLE_IN_RANGE,
+        jnp.where(div.converged, Status.FOUND, Status.NOT_CONVERGED),
+    )
+
+    # The determinant vanishes whichever way the real root passes zero; only an upward
+    # passage starts a divergence (one probe at the root says which way it went).
+    def direction(u):
+        at_root = probe(frozen, u)
+        k = jnp.argmin(jnp.where(at_root.real, jnp.abs(at_root.eigenvalues), jnp.inf))
+        return at_root.rates[k].real > 0
+
+    upward = jax.lax.cond(div.converged, direction, lambda u: jnp.array(False), div.speed)
+    d_status = jnp.where((d_status == Status.FOUND) & ~upward, Status.NO_CROSSING, d_status)
+    d_status = jnp.where(real_growing, Status.UNSTABLE_AT_MIN, d_status)
+    d_status = jnp.where(finite, d_status, Status.NON_FINITE)
+    return jnp.where(d_status == Status.FOUND, div.speed, jnp.nan), d_status, div.converged
+
+
 def critical_point(
     system: PyTree,
     speed_min: Float[Array, ""],
@@ -133,21 +176,7 @@ def critical_point(
     upper_growing = jnp.any(at_lo.upper & at_lo.growing)
     real_growing = jnp.any(at_lo.real & (at_lo.eigenvalues.real > 0) & at_lo.growing)
 
-    flut = refine(
-        frozen, flutter_candidates(grid), lambda p: p.upper, start=finite & ~upper_growing
-    )
-    f_status = _status(upper_growing, finite, flut, lo)
-    # How far the eigen-solver's error in the critical eigenvalue moves the crossing.
-    slope = jnp.minimum(jnp.abs(flut.rate.real), jnp.abs(flut.slope))
-    spread = jax.lax.cond(
-        flut.probes > 0, noise, lambda *_: jnp.array(jnp.inf), frozen, flut.speed, flut.eigenvalue
-    )
-    uncertainty = spread / slope
-    resolved = uncertainty <= 10.0 ** (-RESOLVED_DIGITS) * flut.speed
-    # A crossing placed too loosely, or a refinement that ran out of steps amid the noise,
-    # is beyond what float64 eigen-analysis can resolve.
-    vague = (f_status == Status.FOUND) | (f_status == Status.NOT_CONVERGED)
-    f_status = jnp.where(vague & ~resolved, Status.UNRESOLVED, f_status)
+    flut, f_status, uncertainty = _flutter(frozen, grid, finite, upper_growing, lo)
     found = f_status == Status.FOUND
     speed = jnp.where(found, flut.speed, jnp.nan)
     lam = jnp.where(found, flut.eigenvalue, jnp.nan)
@@ -156,30 +185,10 @@ def critical_point(
     # Sequenced after the flutter refinement (the barrier joins them): two LAPACK-calling
     # loops running side by side can deadlock XLA's CPU thread pool when batched.
     grid_after, _ = jax.lax.optimization_barrier((grid, uncertainty))
-    div = refine_determinant(
-        frozen, divergence_candidates(grid_after), start=finite & ~real_growing
-    )
-    d_status = jnp.where(
-        div.exhausted,
-        Status.STABLE_IN_RANGE,
-        jnp.where(div.converged, Status.FOUND, Status.NOT_CONVERGED),
-    )
-
-    # The determinant vanishes whichever way the real root passes zero; only an upward
-    # passage starts a divergence (one probe at the root says which way it went).
-    def direction(u):
-        at_root = probe(frozen, u)
-        k = jnp.argmin(jnp.where(at_root.real, jnp.abs(at_root.eigenvalues), jnp.inf))
-        return at_root.rates[k].real > 0
-
-    upward = jax.lax.cond(div.converged, direction, lambda u: jnp.array(False), div.speed)
-    d_status = jnp.where((d_status == Status.FOUND) & ~upward, Status.NO_CROSSING, d_status)
-    d_status = jnp.where(real_growing, Status.UNSTABLE_AT_MIN, d_status)
-    d_status = jnp.where(finite, d_status, Status.NON_FINITE)
-    Ud = jnp.where(d_status == Status.FOUND, div.speed, jnp.nan)
+    Ud, d_status, div_converged = _divergence(frozen, grid_after, finite, real_growing)
     if throw:
         U = error_if(U, f_status)
-    solves = 2 * (n_speeds + flut.probes) + 3 * (flut.probes > 0) + 2 * div.converged
+    solves = 2 * (n_speeds + flut.probes) + 3 * (flut.probes > 0) + 2 * div_converged
     return CriticalPoint(
         flutter_speed=U,
         flutter_frequency=omega,

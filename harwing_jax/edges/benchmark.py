@@ -35,6 +35,7 @@ from ..control import build_loop, scheme_named
 from ..model import compact_lag
 from ..services import api
 from ..services.batch import vary, with_value
+from ..services.sweep import sweep
 from . import baseline_numpy
 from .benchmark_time import batched_time, closed_loop_run, median_time, timed
 
@@ -136,11 +137,11 @@ def _eigen_sweep(cfg, repeats, lag=None):
     ref, t_base = timed(lambda: np.linalg.eigvals(stack), repeats)
     # This code's sweep: the tracked eigenvalues of the modal matrices, then the lag poles
     # that realization leaves out (exact, -U p_k / b), which the strip form solves for.
-    got = np.asarray(api.sweep(cfg, speeds).eigenvalues)
+    got = np.asarray(sweep(cfg, speeds).eigenvalues)
     got = got if got.shape[1] == n else got[:, :n]
     if not np.allclose(np.sort(got, axis=1), np.sort(ref, axis=1), rtol=1e-7, atol=1e-9):
         raise FloatingPointError("benchmark: sweep eigenvalues disagree with NumPy's")
-    t_ours = median_time(lambda: api.sweep(cfg, speeds), repeats, warm_up=False)
+    t_ours = median_time(lambda: sweep(cfg, speeds), repeats, warm_up=False)
     return (t_base, t_ours), n
 
 

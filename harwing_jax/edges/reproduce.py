@@ -20,8 +20,9 @@ from .. import presets
 from ..config import to_toml
 from ..control import NONLINEAR_NAMES
 from ..params import Config
-from ..services.api import FlutterReport, flutter, sweep
+from ..services.api import FlutterReport, flutter
 from ..services.calibration import calibrate
+from ..services.sweep import sweep
 from .io import write_run, write_text
 
 __all__ = ["PAPER", "reproduce", "summary_text"]

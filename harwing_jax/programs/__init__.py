@@ -20,6 +20,7 @@ from .runs import growth_rates as growth_rates
 from .runs import initial_state as initial_state
 from .runs import run_loop as run_loop
 from .runs import uncontrolled_plant as uncontrolled_plant
+from .sweep import complete_sweep as complete_sweep
 from .sweep import eigenvalues_chunked as eigenvalues_chunked
 from .sweep import silent_poles as silent_poles
 from .sweep import tracked_sweep as tracked_sweep

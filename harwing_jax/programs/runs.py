@@ -37,8 +37,8 @@ class RunOptions(eqx.Module):
     """s."""
     sample_rate: float = eqx.field(static=True)
     """Hz: the controller's sample-and-hold rate, and the saved grid."""
-    rtol: float = eqx.field(static=True, default=1e-8)
-    atol: float = eqx.field(static=True, default=1e-10)
+    rtol: float = eqx.field(static=True)
+    atol: float = eqx.field(static=True)
     max_steps: int = eqx.field(static=True, default=4096)
     """Solver steps per sample period."""
     solver: diffrax.AbstractSolver | None = None

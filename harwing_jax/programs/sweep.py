@@ -19,7 +19,13 @@ from ..params import Parameters
 from ..status import Status
 from .flutter import flutter_loop
 
-__all__ = ["eigenvalues_chunked", "silent_poles", "silent_pole_count", "tracked_sweep"]
+__all__ = [
+    "complete_sweep",
+    "eigenvalues_chunked",
+    "silent_pole_count",
+    "silent_poles",
+    "tracked_sweep",
+]
 
 
 def eigenvalues_chunked(
@@ -50,14 +56,26 @@ def silent_poles(
     return (-speeds[:, None] * poles[None, :]).astype(complex)
 
 
+def complete_sweep(
+    parameters: Parameters,
+    scheme: AbstractScheme,
+    speeds: Float[Array, " n"],
+    eigenvalues: Complex[Array, "n m"],
+) -> tuple[Sweep, Int[Array, ""]]:
+    """The untracked ``eigenvalues`` of the flutter loop at ``speeds`` as a sweep: tracked,
+    the silent lag poles appended, and a status (NON_FINITE if any eigenvalue is not
+    finite, else FOUND)."""
+    finite = jnp.all(jnp.isfinite(eigenvalues))
+    status = jnp.where(finite, Status.FOUND, Status.NON_FINITE)
+    tracked = track_modes(eigenvalues)
+    every = jnp.concatenate([tracked, silent_poles(parameters, scheme, speeds)], axis=1)
+    return Sweep(speeds=speeds, eigenvalues=every), status
+
+
 def tracked_sweep(
     parameters: Parameters, scheme: AbstractScheme, speeds: Float[Array, " n"], chunk: int
 ) -> tuple[Sweep, Int[Array, ""]]:
     """Every eigenvalue of ``parameters`` closed by ``scheme`` at each speed (m/s), column j
-    one branch, and a status (NON_FINITE if any eigenvalue is not finite, else FOUND)."""
-    loop = flutter_loop(parameters, scheme)
-    eigs = eigenvalues_chunked(loop, speeds, chunk)
-    status = jnp.where(jnp.all(jnp.isfinite(eigs)), Status.FOUND, Status.NON_FINITE)
-    tracked = track_modes(eigs)
-    every = jnp.concatenate([tracked, silent_poles(parameters, scheme, speeds)], axis=1)
-    return Sweep(speeds=speeds, eigenvalues=every), status
+    one branch, and a status (:func:`complete_sweep`)."""
+    eigs = eigenvalues_chunked(flutter_loop(parameters, scheme), speeds, chunk)
+    return complete_sweep(parameters, scheme, speeds, eigs)

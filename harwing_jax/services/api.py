@@ -25,7 +25,6 @@ from ..status import Status, divergence_message
 from . import aot
 from .prepare import raise_for, resolve_scheme, resolve_search, state_count
 from .resources import check_memory
-from .sweep import sweep
 
 __all__ = [
     "FlutterReport",
@@ -34,7 +33,6 @@ __all__ = [
     "flutter_speed_gradient",
     "flutter_with_gradient",
     "report",
-    "sweep",
     "system",
 ]
 

@@ -9,26 +9,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import programs
-from ..analysis import Sweep, eigenvalues_over, track_modes
+from ..analysis import Sweep, eigenvalues_over
 from ..model import compact_lag
 from ..params import Config
-from ..status import Status
-from .prepare import (
-    check_devices,
-    check_speeds,
-    raise_for,
-    resolve_scheme,
-    state_count,
-)
+from .api import system
+from .prepare import check_devices, check_speeds, raise_for, resolve_scheme, state_count
 from .resources import check_memory, sweep_chunk
 
 __all__ = ["sweep"]
 
 _tracked_sweep = eqx.filter_jit(programs.tracked_sweep)
-_flutter_loop = eqx.filter_jit(programs.flutter_loop)
+_complete_sweep = eqx.filter_jit(programs.complete_sweep)
 _eigenvalues_sharded = eqx.filter_jit(eigenvalues_over)
-_track = jax.jit(track_modes)
-_silent_poles = eqx.filter_jit(programs.silent_poles)
 
 
 def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
@@ -47,28 +39,25 @@ def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
         state_count(cfg, scheme), probes=n, what=f"a sweep of {n} speeds", eigenvalues_only=True
     )
     parameters = programs.as_arrays(cfg.parameters)
-    grid = jnp.asarray(speeds)
     if devices == 1:
-        result, status = _tracked_sweep(parameters, scheme, grid, sweep_chunk(n_states))
+        chunk = sweep_chunk(n_states)
+        result, status = _tracked_sweep(parameters, scheme, jnp.asarray(speeds), chunk)
     else:
-        result, status = _sharded(parameters, scheme, speeds, devices)
+        eigs = _sharded_eigenvalues(system(cfg, scheme), speeds, devices)
+        result, status = _complete_sweep(parameters, scheme, jnp.asarray(speeds), eigs)
     raise_for(status, "in the sweep (singular or overflowing state matrix)")
     return result
 
 
-def _sharded(parameters, scheme, speeds: np.ndarray, devices: int):
+def _sharded_eigenvalues(loop, speeds: np.ndarray, devices: int) -> jax.Array:
+    """Untracked eigenvalues at ``speeds``, the grid sharded over ``devices`` (padded to a
+    multiple of them). The loop is assembled unsharded: only the eigen-solves are spread
+    over devices (the replicated assembly inside a sharded program deadlocked on
+    multi-device CPU)."""
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     n = speeds.shape[0]
-    # The system is assembled unsharded: only the eigen-solves are spread over devices (the
-    # replicated assembly inside a sharded program deadlocked on multi-device CPU).
-    loop = _flutter_loop(parameters, scheme)
     grid = jnp.concatenate([jnp.asarray(speeds), jnp.full(((-n) % devices,), speeds[-1])])
     mesh = Mesh(jax.devices()[:devices], ("speed",))
     grid = jax.device_put(grid, NamedSharding(mesh, PartitionSpec("speed")))
-    eigs = jax.device_get(_eigenvalues_sharded(loop, grid))[:n]
-    status = Status.FOUND if np.all(np.isfinite(eigs)) else Status.NON_FINITE
-    tracked = _track(jnp.asarray(eigs))
-    silent = _silent_poles(parameters, scheme, jnp.asarray(speeds))
-    every = jnp.concatenate([tracked, silent], axis=1)
-    return Sweep(speeds=jnp.asarray(speeds), eigenvalues=every), status
+    return jnp.asarray(jax.device_get(_eigenvalues_sharded(loop, grid))[:n])

@@ -183,7 +183,11 @@ def run(
         segment, (y0, zero, zero, zero), jnp.arange(n_seg)
     )
     ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
-    t = jnp.arange(n_seg + 1) * dt
+    return _history(loop, speed, jnp.arange(n_seg + 1) * dt, ys, W, steps, fail_at, diverged_at)
+
+
+def _history(loop: ClosedLoop, speed, t, ys, W, steps, fail_at, diverged_at) -> History:
+    """The saved states ``ys`` with what a report reads from them."""
     commands, moments = jax.vmap(lambda y: loop.moments(speed, y))(ys)
     desired = jax.vmap(lambda y: loop.controller.desired_moment(loop.plant, speed, y[0], y[2]))(ys)
     x = ys[0]

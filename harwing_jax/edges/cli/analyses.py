@@ -107,7 +107,8 @@ def cmd_flutter(args) -> dict:
 
 
 def cmd_sweep(args) -> dict:
-    from ...services.api import flutter, sweep
+    from ...services.api import flutter
+    from ...services.sweep import sweep
     from ..plots import save_sweep_figures
 
     cfg = load(args)

@@ -17,7 +17,7 @@ import sys
 import time
 
 from . import analyses, jobs, runs
-from .common import Parser, exit_code, progress, with_flags
+from .common import EXPECTED_ERRORS, Parser, exit_code, progress, with_flags
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -42,7 +42,9 @@ COMMANDS = {**analyses.COMMANDS, **runs.COMMANDS, **jobs.COMMANDS}
 def _human(command: str, result: dict) -> str:
     """A result for a person: the reproduction table, or one ``key: value`` per line."""
     if command == "reproduce":
-        return jobs.summary_text(result)
+        from ..reproduce import summary_text
+
+        return summary_text(result)
     lines = []
     for k, v in result.items():
         if isinstance(v, dict):
@@ -93,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         result = _run(args)
-    except (KeyboardInterrupt, ValueError, OSError, ArithmeticError) as e:
+    except EXPECTED_ERRORS as e:
         print(f"harwing {args.command}: {_message(e, args)}", file=sys.stderr)
         return exit_code(e)
     from ..io import jsonable

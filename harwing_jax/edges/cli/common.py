@@ -17,6 +17,7 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_INVALID",
     "EXIT_NUMERICAL",
+    "EXPECTED_ERRORS",
     "FLAGS",
     "Once",
     "Parser",
@@ -153,13 +154,15 @@ def with_flags(message: str, args) -> str:
     return message
 
 
-def exit_code(error: BaseException) -> int | None:
-    """The exit code of a command that raised ``error``; None for an error that is a bug
-    (it propagates with its traceback)."""
+EXPECTED_ERRORS = (KeyboardInterrupt, ValueError, OSError, ArithmeticError)
+"""What a command may raise and exit on with one line; anything else is a bug and keeps its
+traceback."""
+
+
+def exit_code(error: BaseException) -> int:
+    """The exit code of a command that raised ``error``, one of :data:`EXPECTED_ERRORS`."""
     if isinstance(error, KeyboardInterrupt):
         return EXIT_INTERRUPTED
-    if isinstance(error, ValueError | OSError):  # invalid input, or an unwritable --out
-        return EXIT_INVALID
     if isinstance(error, ArithmeticError):  # FloatingPointError, NumericalFailure included
         return EXIT_NUMERICAL
-    return None
+    return EXIT_INVALID  # invalid input (ValueError), or an unwritable --out (OSError)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .common import add_common, load, progress
 
-__all__ = ["COMMANDS", "add_parsers", "summary_text"]
+__all__ = ["COMMANDS", "add_parsers"]
 
 
 def add_parsers(sub) -> None:
@@ -41,13 +41,6 @@ def cmd_benchmark(args) -> dict:
     from ..benchmark import run
 
     return run(quick=args.quick, progress=progress)
-
-
-def summary_text(result: dict) -> str:
-    """The reproduction table, as ``reproduce`` prints it for a person."""
-    from ..reproduce import summary_text as table
-
-    return table(result)
 
 
 COMMANDS = {"benchmark": cmd_benchmark, "reproduce": cmd_reproduce}
