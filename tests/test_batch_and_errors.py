@@ -171,12 +171,13 @@ def test_vary_cli_bad_inputs():
 def test_staged_failure_leaves_out_untouched(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
+    (out / ".harwing-out").write_text("harwing flutter\n")  # written by harwing: replaceable
     (out / "old.txt").write_text("before")
     with pytest.raises(RuntimeError), Staged(out) as tmp:
         (tmp / "result.json").write_text("{}")
         (tmp / "figure.png").write_bytes(b"x")
         raise RuntimeError("fails after writing")
-    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [".harwing-out", "old.txt"]
     assert (out / "old.txt").read_text() == "before"
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary sibling left
 

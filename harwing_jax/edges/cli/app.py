@@ -2,8 +2,9 @@
 a command's result is printed and its exception becomes an exit code.
 
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key); 3 numerical
-failure; 130 interrupted (:func:`.common.exit_code`). With ``--json`` stdout carries exactly
-one JSON object; progress goes to stderr.
+failure; 130 interrupted (:func:`.common.exit_code`); 143 terminated (SIGTERM, which
+:func:`main` turns into an exception so that ``--out`` is left as it was). With ``--json``
+stdout carries exactly one JSON object; progress goes to stderr.
 
 This is the edge where names become objects: control schemes are looked up by name here,
 and the library's messages, which name configuration keys (``flutter.speed_min``), gain the
@@ -13,13 +14,17 @@ flag that set the key (``--speed-min``).
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 import time
 
 from . import analyses, jobs, runs
 from .common import EXPECTED_ERRORS, Parser, exit_code, progress, with_flags
 
 __all__ = ["COMMANDS", "build_parser", "main"]
+
+EXIT_TERMINATED = 128 + signal.SIGTERM  # 143, as a shell reports a process ended by SIGTERM
 
 
 def build_parser() -> Parser:
@@ -56,14 +61,15 @@ def _human(command: str, result: dict) -> str:
 
 
 def _run(args) -> dict:
-    """The command, with ``--out`` checked first and written all at once: outputs go to a
-    temporary sibling that replaces nothing until the command has succeeded."""
+    """The command, with ``--out`` checked first (:func:`..io.check_out`) and replaced as a
+    whole: outputs go to a staging folder beside it that replaces ``--out`` only once the
+    command has succeeded."""
     if not getattr(args, "out", None):
         return COMMANDS[args.command](args)
     from ..io import Staged
 
     final = args.out
-    with Staged(final) as tmp:
+    with Staged(final, args.command) as tmp:
         args.out = str(tmp)
         try:
             result = COMMANDS[args.command](args)
@@ -93,11 +99,28 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()
     t0 = time.perf_counter()
+    terminated = []
+
+    def on_sigterm(signum, frame):  # unwinds like Ctrl-C, so --out's staging is removed
+        terminated.append(signum)
+        raise KeyboardInterrupt("terminated")
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, on_sigterm) if in_main else None
     try:
         result = _run(args)
     except EXPECTED_ERRORS as e:
+        if terminated and isinstance(e, KeyboardInterrupt):
+            print(f"harwing {args.command}: terminated (SIGTERM)", file=sys.stderr)
+            return EXIT_TERMINATED
         print(f"harwing {args.command}: {_message(e, args)}", file=sys.stderr)
         return exit_code(e)
+    finally:
+        if in_main:  # main may run again in this process (the tests call it in-process)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+    if terminated:  # its exception was swallowed (a gc callback): the command ran on
+        print(f"harwing {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     from ..io import jsonable
 
     if getattr(args, "out", None):
