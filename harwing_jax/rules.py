@@ -33,6 +33,8 @@ __all__ = [
     "rule_of",
     "unit_of",
     "describe",
+    "quoted",
+    "shorten",
     "float_vector",
     "is_host_value",
     "require_x64",
@@ -61,12 +63,34 @@ def require_x64() -> None:
         )
 
 
+SHOWN_CHARACTERS = 60
+"""At most this many characters of a user's text are echoed in a message (a 500 kB preset
+name or value would otherwise be printed back in full)."""
+
+
+def shorten(text: Any, limit: int = SHOWN_CHARACTERS) -> str:
+    """``text`` (made a string) cut to ``limit`` characters, ``...`` marking the cut."""
+    text = text if isinstance(text, str) else str(text)
+    return text if len(text) <= limit else text[: max(limit - 3, 0)] + "..."
+
+
+def quoted(text: Any, limit: int = SHOWN_CHARACTERS) -> str:
+    """``text`` quoted for a message (its repr), cut to about ``limit`` characters; a cut one
+    says how long the whole was: ``'aaaa...' (500000 characters)``."""
+    text = text if isinstance(text, str) else str(text)
+    if len(text) <= limit:
+        return repr(text)
+    return f"{shorten(text, limit)!r} ({len(text)} characters)"
+
+
 def describe(value: Any) -> str:
     """A value in words, for type errors (TOML vocabulary: table, list, string, boolean)."""
+    if value is None:
+        return "None"
     if isinstance(value, bool | np.bool_):
         return f"the boolean {str(bool(value)).lower()}"
     if isinstance(value, str):
-        return f"the string {value!r}"
+        return f"the string {quoted(value)}"
     if isinstance(value, dict):
         return "a table"
     if isinstance(value, list | tuple):
@@ -85,7 +109,9 @@ def _fmt(value: Any) -> str:
         return text if len(text) <= 30 else f"an integer of {len(text)} digits"
     if isinstance(value, numbers.Real):
         return repr(float(value))
-    return repr(value)
+    if isinstance(value, str):
+        return quoted(value)
+    return shorten(repr(value))
 
 
 def _is_number(value: Any) -> bool:
@@ -119,6 +145,7 @@ class Real(Rule):
     optional: bool = False
 
     def allowed(self) -> str:
+        """What the value must be: ``must be > 0``, ``must satisfy 0 < value < 1``."""
         lo = (f"{_fmt(self.gt)} < ", self.gt) if self.gt is not None else None
         lo = lo or ((f"{_fmt(self.ge)} <= ", self.ge) if self.ge is not None else None)
         hi = (f" < {_fmt(self.lt)}", self.lt) if self.lt is not None else None
@@ -130,6 +157,16 @@ class Real(Rule):
         if hi:
             return f"must be {'<' if self.lt is not None else '<='} {_fmt(hi[1])}"
         return "must be a finite number"
+
+    def allowed_number(self) -> str:
+        """:meth:`allowed` for a value that is not a number at all: ``must be a number > 0``,
+        ``must be a number with 0 < value < 1``."""
+        text = self.allowed()
+        if text.startswith("must satisfy "):
+            return "must be a number with " + text.removeprefix("must satisfy ")
+        if text == "must be a finite number":
+            return text
+        return "must be a number " + text.removeprefix("must be ")
 
     def parse(self, key, value, unit=""):
         if self.optional and value is None:
@@ -145,8 +182,11 @@ class Real(Rule):
         return self.check(key, x, unit)
 
     def check(self, key, value, unit=""):
-        if value is None and self.optional:
-            return None
+        if value is None:
+            if self.optional:
+                return None
+            # np.asarray(None, float) is NaN: say what was given, not "nan"
+            raise ValueError(f"{key} = None is invalid: {self.allowed_number()}{_units(unit)}")
         x = _real_scalar(key, value)
         if not math.isfinite(x):
             raise ValueError(f"{key} = {_fmt(x)} is invalid: must be a finite number")
@@ -163,7 +203,7 @@ class Real(Rule):
 
 def _real_scalar(key: str, value: Any) -> float:
     if isinstance(value, bool | np.bool_ | str):
-        raise ValueError(f"{key} = {value!r} is invalid: must be a real number")
+        raise ValueError(f"{key} = {_fmt(value)} is invalid: must be a real number")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError, RecursionError):
@@ -206,7 +246,7 @@ class Flag(Rule):
 
     def check(self, key, value, unit=""):
         if not isinstance(value, bool | np.bool_):
-            raise ValueError(f"{key} = {value!r} is invalid: must be true or false")
+            raise ValueError(f"{key} = {_fmt(value)} is invalid: must be true or false")
         return bool(value)
 
 
@@ -232,6 +272,8 @@ class Reals(Rule):
         return np.asarray([float(v) for v in value], dtype=np.float64)
 
     def check(self, key, value, unit=""):
+        if value is None:  # np.asarray(None, float) is a NaN scalar
+            raise ValueError(f"{key} = None is invalid: must be a list of numbers{_units(unit)}")
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError, OverflowError, RecursionError):

@@ -271,8 +271,11 @@ BAD_SETS = [
     ("control.input_weight=0", "control.input_weight = 0.0 is invalid: must be > 0"),
     ("control.measurement_noise=-1e-6", "control.measurement_noise = -1e-06 is invalid"),
     ("simulation.duration=0", "simulation.duration = 0.0 is invalid: must be > 0 (s)"),
-    ("simulation.rtol=1", "simulation.rtol = 1.0 is invalid: must satisfy 0 < value < 1"),
-    ("simulation.atol=0", "simulation.atol = 0.0 is invalid: must satisfy 0 < value < 1"),
+    (
+        "simulation.rtol=1",
+        "simulation.rtol = 1.0 is invalid: must satisfy 1e-13 <= value <= 0.001",
+    ),
+    ("simulation.atol=0", "simulation.atol = 0.0 is invalid: must satisfy 0 < value <= 0.001"),
     (
         "simulation.initial_aileron_deg=90",
         "simulation.initial_aileron_deg = 90.0 is invalid: must satisfy -90 < value < 90",

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import stat
 import tomllib
 from collections.abc import Sequence
 from typing import Any
@@ -29,7 +30,7 @@ import numpy as np
 from ..params import Config
 from ..presets import DEFAULT_PRESET, PRESETS
 from ..presets import preset as _preset
-from ..rules import describe
+from ..rules import describe, quoted, shorten
 from .schema import Key, key_named, keys, sections, unknown
 from .validation import validate
 
@@ -51,10 +52,37 @@ def _loads(text: str, what: str) -> dict[str, Any]:
         ) from None
 
 
+_KINDS = {
+    stat.S_ISDIR: "a directory",
+    stat.S_ISFIFO: "a named pipe (FIFO)",
+    stat.S_ISCHR: "a character device",
+    stat.S_ISBLK: "a block device",
+    stat.S_ISSOCK: "a socket",
+}
+
+
+def _kind(mode: int) -> str:
+    return next((name for test, name in _KINDS.items() if test(mode)), "not a regular file")
+
+
 def _read_toml(file: str | os.PathLike) -> dict[str, Any]:
+    """The parsed TOML of a regular file of at most MAX_CONFIG_BYTES, UTF-8 with or without
+    a byte-order mark. Anything else (a FIFO, which would block the read forever, a device,
+    a directory) is refused before it is opened."""
     if not isinstance(file, str | os.PathLike):
         raise ValueError(f"config: expected the path of a TOML file, got {describe(file)}")
-    shown = os.fspath(file)
+    shown = shorten(os.fsdecode(os.fspath(file)), 200)
+    try:
+        mode = os.stat(file).st_mode
+    except OSError as err:
+        raise ValueError(f"config: cannot read {shown}: {err.strerror or err}") from None
+    except ValueError:  # an embedded NUL
+        raise ValueError(f"config: {quoted(shown)} is not a valid path") from None
+    if not stat.S_ISREG(mode):
+        raise ValueError(
+            f"config: cannot read {shown}: it is {_kind(mode)}, not a regular file; give the "
+            "path of a TOML file"
+        )
     try:
         with open(file, "rb") as fh:
             # Read one byte past the limit: /dev/zero and friends report no size.
@@ -67,9 +95,12 @@ def _read_toml(file: str | os.PathLike) -> dict[str, Any]:
             "is a few kB of TOML"
         )
     try:
-        text = raw.decode("utf-8")
+        text = raw.decode("utf-8-sig")  # a leading byte-order mark (Windows editors) is dropped
     except UnicodeDecodeError as err:
-        raise ValueError(f"config: {shown} is not valid TOML: {err}") from None
+        raise ValueError(
+            f"config: {shown} is not valid TOML: it is not UTF-8 text (byte "
+            f"0x{raw[err.start]:02x} at offset {err.start}); save it as UTF-8"
+        ) from None
     return _loads(text, f"config: {shown}")
 
 
@@ -92,7 +123,7 @@ def _file_overrides(data: dict[str, Any]) -> list[tuple[Key, Any]]:
 
 
 def _short(text: str) -> str:
-    return repr(text) if len(text) <= 60 else repr(text[:57] + "...")
+    return quoted(text)
 
 
 _SET_RE = re.compile(r"^\s*([^=\s]+)\s*=(.*)$", re.DOTALL)
@@ -104,13 +135,15 @@ def parse_set(text: Any) -> tuple[Key, Any]:
         raise ValueError(f"sets: expected a SECTION.KEY=VALUE string, got {describe(text)}")
     match = _SET_RE.match(text)
     if not match:
-        raise ValueError(f"{text.strip()}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
+        raise ValueError(
+            f"{shorten(text.strip())}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1"
+        )
     name, raw = match.group(1), match.group(2).strip()
     if name == "preset":
         raise ValueError("preset: cannot be set with --set; use --preset or the file's preset")
     section, dot, field = name.partition(".")
     if not dot or not field:
-        raise ValueError(f"{name}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
+        raise ValueError(f"{shorten(name)}: expected SECTION.KEY=VALUE, e.g. wing.mass=51.1")
     key = key_named(name)
     if len(raw) > MAX_CONFIG_BYTES:
         raise ValueError(f"{name}: a value of {len(raw)} characters is not a configuration value")
@@ -178,6 +211,9 @@ def load_config(
             preset = data["preset"]
         overrides += _file_overrides(data)
     overrides += [parse_set(text) for text in sets]
+    if not isinstance(preset, str) or preset not in PRESETS:
+        shown = quoted(preset) if isinstance(preset, str) else describe(preset)
+        raise ValueError(f"preset: unknown name {shown}; allowed: {', '.join(sorted(PRESETS))}")
     base = _preset(preset)
 
     given: dict[str, dict[str, Any]] = {}

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..params import Config
-from ..rules import Real, Reals, Rule, describe, rule_of, unit_of
+from ..rules import Real, Reals, Rule, describe, quoted, rule_of, shorten, unit_of
 
 __all__ = [
     "GRADIENT_SECTIONS",
@@ -101,16 +101,16 @@ def unknown(section: str, key: str | None) -> ValueError:
     schema = sections()
     if section not in schema:
         given = section if key is None else f"{section}.{key}"
-        close = difflib.get_close_matches(section, list(schema), n=1)
+        close = difflib.get_close_matches(section[:100], list(schema), n=1)
         hint = f"did you mean {close[0]}?" if close else f"sections: {', '.join(schema)}"
-        return ValueError(f"{given}: unknown section {section!r}; {hint}")
+        return ValueError(f"{shorten(given)}: unknown section {quoted(section)}; {hint}")
     name = f"{section}.{key}"
-    close = difflib.get_close_matches(name, list(_by_name()), n=1)
+    close = difflib.get_close_matches(name[:100], list(_by_name()), n=1)
     if close:
         hint = f"did you mean {close[0]}?"
     else:
         hint = f"keys of [{section}]: {', '.join(schema[section])}"
-    return ValueError(f"{name}: unknown key; {hint}")
+    return ValueError(f"{shorten(name)}: unknown key; {hint}")
 
 
 def key_named(name: str) -> Key:
@@ -151,7 +151,8 @@ def parse_name(name: str) -> tuple[Key, int | None]:
     """``section.key`` or ``section.key[i]``: its Key and the index (None without one)."""
     match = _KEY_RE.match(name) if isinstance(name, str) else None
     if not match:
-        raise ValueError(f"{name}: expected SECTION.KEY or SECTION.KEY[INDEX]")
+        shown = shorten(name) if isinstance(name, str) else describe(name)
+        raise ValueError(f"{shown}: expected SECTION.KEY or SECTION.KEY[INDEX]")
     section, field, index = match.groups()
     return key_named(f"{section}.{field}"), None if index is None else int(index)
 

@@ -17,7 +17,21 @@ from ..params import Config
 from ..rules import Real, require_x64
 from .schema import Key, keys
 
-__all__ = ["check_speed_range", "require_x64", "validate"]
+__all__ = ["SPEED_HIGHEST", "SPEED_LOWEST", "check_speed_range", "require_x64", "validate"]
+
+SPEED_LOWEST = 1e-6
+"""The lowest speed (m/s) a flutter search may start at (``flutter.speed_min``)."""
+SPEED_HIGHEST = 1e6
+"""The highest speed (m/s) a flutter search may reach (``flutter.speed_max``).
+
+Both bounds lie far outside any wing this model describes (the presets search 0.01 to 250
+m/s; the aerodynamics are incompressible, so anything above ~100 m/s is already a numerical
+exercise) and far inside what float64 resolves: the search was checked to give the same
+flutter speed for every preset from 1e-20 up to 1e9 m/s, while at 1e-300 or 1e300 m/s the
+state matrix overflows (U^2, b/U). Within them a search spans at most 12 decades, so it
+needs at most 8 * 12 + 1 = 97 probes (:func:`harwing_jax.services.resources.grid_size`)."""
+
+_SPEED = Real(ge=SPEED_LOWEST, le=SPEED_HIGHEST)
 
 _passed: weakref.WeakValueDictionary[int, Config] = weakref.WeakValueDictionary()
 
@@ -112,10 +126,10 @@ def _check_dampers(cfg: Config) -> None:
 
 
 def check_speed_range(lo: Any, hi: Any) -> tuple[float, float]:
-    """A flutter search range (m/s), checked as ``flutter.speed_min/speed_max``."""
-    rule = Real(gt=0)
-    rule.check("flutter.speed_min", lo, "m/s")
-    rule.check("flutter.speed_max", hi, "m/s")
+    """A flutter search range (m/s), checked as ``flutter.speed_min/speed_max``: both in
+    [SPEED_LOWEST, SPEED_HIGHEST] = [1e-6, 1e6] m/s, ``speed_max > speed_min``."""
+    _SPEED.check("flutter.speed_min", lo, "m/s")
+    _SPEED.check("flutter.speed_max", hi, "m/s")
     lo, hi = float(lo), float(hi)
     if not hi > lo:
         raise ValueError(
@@ -132,8 +146,8 @@ def _require_concrete(cfg: Config) -> None:
     except jax.errors.JAXTypeError as e:  # a tracer: no value to check
         raise TypeError(
             "config: validate checks concrete configurations on the host, but this one holds "
-            "traced values; validate before jax.jit, grad or vmap (the programs under a "
-            "transformation are validation-free)"
+            "traced values; validate before jax.jit, grad or vmap, and transform the pure "
+            "programs (harwing_jax.programs), which are validation-free"
         ) from e
 
 

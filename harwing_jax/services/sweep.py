@@ -10,19 +10,39 @@ import numpy as np
 
 from .. import programs
 from ..analysis import Sweep, eigenvalues_over
+from ..control import AbstractScheme
+from ..control.schemes import Active
 from ..model import compact_lag
 from ..params import Config
 from .api import system
-from .prepare import check_devices, check_speeds, raise_for, resolve_scheme, state_count
+from .prepare import check_devices, check_speeds, host_only, raise_for, resolve_scheme, state_count
 from .resources import check_memory, sweep_chunk
 
-__all__ = ["sweep"]
+__all__ = ["sweep", "zero_speed_refusal"]
 
 _tracked_sweep = eqx.filter_jit(programs.tracked_sweep)
 _complete_sweep = eqx.filter_jit(programs.complete_sweep)
 _eigenvalues_sharded = eqx.filter_jit(eigenvalues_over)
 
 
+def zero_speed_refusal(cfg: Config, scheme: AbstractScheme) -> str | None:
+    """Why ``scheme`` cannot be analysed at 0 m/s for ``cfg``, or None if it can.
+
+    An active (LQG) design scheduled on the airspeed (``control.design_speed`` unset) is
+    designed at U = 0 there, where the aerodynamic lag states have their poles -U p_k/b at 0
+    and no input moves them: neither Riccati equation has a stabilising solution, the
+    design fails and the closed loop is NaN. A design at a fixed ``control.design_speed``
+    works at rest, as do the uncontrolled and passive schemes."""
+    if isinstance(scheme, Active) and np.isnan(float(cfg.control.design_speed)):
+        return (
+            "its LQG design is scheduled on the airspeed (control.design_speed unset) and has "
+            "no stabilising solution at 0 m/s, where the aerodynamic lag poles sit at 0; "
+            "start above 0 or set control.design_speed"
+        )
+    return None
+
+
+@host_only
 def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
     """Tracked eigenvalues of ``cfg`` closed by ``control`` at each speed (m/s).
 
@@ -31,12 +51,16 @@ def sweep(cfg: Config, speeds, control="none", *, devices: int = 1) -> Sweep:
     JAX devices (padded to a multiple of them), each solving its share.
     """
     scheme = resolve_scheme(cfg, control)
-    speeds = check_speeds(speeds)
+    speeds = check_speeds(speeds, positive_because=zero_speed_refusal(cfg, scheme))
     devices = check_devices(devices)
     n = speeds.shape[0]
     n_states = state_count(cfg, scheme, compact_lag(cfg.model))
     check_memory(
-        state_count(cfg, scheme), probes=n, what=f"a sweep of {n} speeds", eigenvalues_only=True
+        state_count(cfg, scheme),
+        probes=n,
+        what=f"a sweep of {n} speeds",
+        eigenvalues_only=True,
+        count="speeds",
     )
     parameters = programs.as_arrays(cfg.parameters)
     if devices == 1:

@@ -1,8 +1,16 @@
 """What every ``harwing`` command shares: the parser's options, loading the configuration,
 progress, writing ``--out``, naming flags in messages, and the exit codes.
 
-Exit codes: 0 success; 2 invalid input (one line on stderr naming the key); 3 numerical
-failure; 130 interrupted. :func:`exit_code` is the one place an exception becomes one.
+Exit codes: 0 success; 2 invalid input (one line on stderr naming the key; an ``--out``
+refused by its rule or unwritable included); 3 numerical failure; 130 interrupted (SIGINT);
+143 terminated (SIGTERM: ``main`` raises it as an interrupt, so ``--out`` is left as it was
+and no staging folder remains, then exits 128 + 15). :func:`exit_code` is the one place an
+exception becomes one (143 is ``main``'s, since a KeyboardInterrupt does not say which
+signal raised it).
+
+``--out DIR`` is replaced as a whole (:class:`..io.Staged`): DIR must be absent, an empty
+directory, or a directory harwing wrote before (it holds ``.harwing-out``); anything else is
+refused before any computation, since replacing it would delete files harwing did not write.
 """
 
 from __future__ import annotations
@@ -47,6 +55,8 @@ FLAGS = {
     "voltage": "--voltage",
     "cycles": "--cycles",
     "speed": "--speed",
+    "speeds": "--speeds",
+    "config": "--config",
     "simulation.duration": "--duration",
     "sets": "--set",
     "out": "--out",
@@ -94,11 +104,14 @@ def add_common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007")
         help="override one key (VALUE is TOML), applied last; repeatable",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    from ..io import OUT_RULE
+
     p.add_argument(
         "--out",
         metavar="DIR",
         type=out_dir,
-        help="write figures, arrays.npz, result.json and the resolved config.toml",
+        help="write figures, arrays.npz, result.json and the resolved config.toml into DIR; "
+        + OUT_RULE.replace("%", "%%"),
     )
 
 

@@ -2,29 +2,59 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["sweep_speeds", "vary_values"]
+from ...config.validation import SPEED_HIGHEST, SPEED_LOWEST
+from ...rules import quoted, shorten
+
+__all__ = ["MAX_POINTS", "sweep_speeds", "vary_values"]
+
+MAX_POINTS = 100_000
+"""The most values a ``--vary`` study or speeds a ``--speeds`` grid may have."""
+
+
+def _count(flag: str, text, lo: int) -> int:
+    """N of ``flag``: an integer written in digits, in [lo, MAX_POINTS]."""
+    allowed = f"must be an integer in [{lo}, {MAX_POINTS}]"
+    try:
+        n = int(text)  # "1e6" and "2.0" are not integers as written; say so, not ">= 1"
+    except ValueError:
+        raise ValueError(
+            f"{flag}: N = {quoted(text)} is invalid: {allowed}, written in digits"
+        ) from None
+    if not lo <= n <= MAX_POINTS:
+        raise ValueError(f"{flag}: N = {shorten(str(n), 30)} is invalid: {allowed}")
+    return n
 
 
 def vary_values(args):
+    """KEY and the N values from START to STOP of ``--vary KEY START STOP N``.
+
+    N = 1 is one value, so it needs START = STOP: with START != STOP it could span neither
+    end, and taking START alone would drop STOP silently."""
     key, start, stop, n = args.vary
     try:
         start, stop = float(start), float(stop)
     except ValueError:
         raise ValueError("--vary: START and STOP must be numbers") from None
-    try:
-        n = int(n)
-    except ValueError:
-        raise ValueError("--vary: N must be an integer >= 1") from None
+    n = _count("--vary", n, 1)
     if not (np.isfinite(start) and np.isfinite(stop)):
         raise ValueError(f"--vary: START and STOP must be finite, got {start} {stop}")
-    if not 1 <= n <= 100_000:
-        raise ValueError(f"--vary: N = {n} is invalid: must lie in [1, 100000]")
+    if n == 1 and start != stop:
+        raise ValueError(
+            f"--vary: N = 1 cannot span START..STOP ({start!r}..{stop!r}); give N >= 2, "
+            "or START = STOP for a single value"
+        )
     return key, np.linspace(start, stop, n)
 
 
 def sweep_speeds(args, cfg):
+    """MIN, MAX and N of ``--speeds`` (default: the preset's search range, 300 points),
+    checked before any work: MAX must be a flutter search's speed_max (the sweep is followed
+    by a flutter search over [max(MIN, SPEED_LOWEST), MAX]), and MIN = 0 is refused where the
+    scheme cannot be analysed at rest."""
     if args.speeds is None:
         return float(cfg.flutter.speed_min), float(cfg.flutter.speed_max), 300
     lo, hi, n = args.speeds
@@ -32,12 +62,22 @@ def sweep_speeds(args, cfg):
         lo, hi = float(lo), float(hi)
     except ValueError:
         raise ValueError("--speeds: MIN and MAX must be numbers (m/s)") from None
-    try:
-        n = int(n)
-    except ValueError:
-        raise ValueError("--speeds: N must be an integer >= 2") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
-        raise ValueError(f"--speeds: need 0 <= MIN < MAX, got {lo} {hi}")
-    if not 2 <= n <= 100_000:
-        raise ValueError(f"--speeds: N = {n} is invalid: must lie in [2, 100000]")
+    n = _count("--speeds", n, 2)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
+        raise ValueError(f"--speeds: need finite 0 <= MIN < MAX (m/s), got {lo} {hi}")
+    if not SPEED_LOWEST < hi <= SPEED_HIGHEST:
+        raise ValueError(
+            f"--speeds: MAX = {hi!r} is invalid: must satisfy {SPEED_LOWEST:g} < MAX <= "
+            f"{SPEED_HIGHEST:g} m/s (the flutter search that follows the sweep runs from "
+            f"max(MIN, {SPEED_LOWEST:g}) to MAX)"
+        )
+    if lo == 0:
+        from ...control import scheme_named
+        from ...services.sweep import zero_speed_refusal
+
+        reason = zero_speed_refusal(cfg, scheme_named(args.control))
+        if reason:
+            raise ValueError(
+                f"--speeds: MIN = 0 is invalid for --control {args.control}: {reason}"
+            )
     return lo, hi, n
