@@ -229,8 +229,13 @@ class Simulation(eqx.Module):
     duration: float = setting("s", _POSITIVE)
     initial_aileron_deg: float = setting("deg", Real(gt=-90, lt=90))
     """Tip aileron deflection of the initial condition, degrees."""
-    rtol: float = setting("", Real(gt=0, lt=1))
-    atol: float = setting("", Real(gt=0, lt=1))
+    rtol: float = setting("", Real(ge=1e-13, le=1e-3))
+    """Relative tolerance of the solver. Looser than 1e-6, a verdict is checked by a rerun
+    100 times tighter (docs/conventions.md §8); looser than 1e-3, the clipped-optimal
+    run is wrong by metres per second, so it is refused."""
+    atol: float = setting("", Real(gt=0, le=1e-3))
+    """Absolute tolerance of the solver, on the states (m, rad and modal coordinates); the
+    initial state must exceed it 1e4 times (docs/conventions.md §8)."""
     sample_rate: float = setting("Hz", Real(ge=10, le=1e6), default=1000.0)
     """Rate at which a sampled (digital) law such as clipped-optimal is evaluated and held."""
 
@@ -239,8 +244,9 @@ class FlutterSearch(eqx.Module):
     """The speed range a flutter search scans (a property of the preset)."""
 
     speed_min: float = setting("m/s", _POSITIVE)
+    """In [1e-6, 1e6] m/s (``config.validation.SPEED_LOWEST``, ``SPEED_HIGHEST``)."""
     speed_max: float = setting("m/s", _POSITIVE)
-    """Must exceed speed_min."""
+    """Must exceed speed_min; in [1e-6, 1e6] m/s as well."""
     n_speeds: int = setting("", Integer(3, 1000), default=20)
     """Probes of the geometric grid that brackets the crossings before the refinement."""
 

@@ -306,6 +306,7 @@ def test_the_package_imports_have_no_cycle():
 ROOMS = {
     # foundations: what a parameter may hold, the parameter pytrees, presets, statuses
     "rules": 0,
+    "budget": 0,
     "status": 0,
     "params": 0.1,
     "presets": 0.2,

@@ -33,7 +33,7 @@ from harwing_jax.devices import (
 )
 from harwing_jax.params import mr_from_paper_units
 from harwing_jax.simulate import DamperLoop, damper_loop
-from harwing_jax.simulate.damper_loop import check_damper_loop_inputs
+from harwing_jax.simulate.loop_inputs import check_damper_loop_inputs
 from harwing_jax.status import Status
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok
@@ -312,7 +312,7 @@ def test_host_check_reads_python_and_numpy_numbers_only(mr):
     """check_damper_loop_inputs refuses bad host values before anything is traced, returns
     the static settings (the step bound defaulted) and leaves JAX arrays to the program."""
     cycles, n_save, max_steps = check_damper_loop_inputs(mr, 0.01, 2.0, np.float64(1.0))
-    assert (cycles, n_save) == (4, 1024) and max_steps == 1 << 16
+    assert (cycles, n_save) == (4, 1024) and max_steps == 1 << 14  # per cycle
     with pytest.raises(ValueError, match=r"^voltage = 4\.5 is invalid.*dampers\.v_max"):
         check_damper_loop_inputs(mr, 0.01, 2.0, np.float64(4.5))
     with pytest.raises(ValueError, match=r"^amplitude"):

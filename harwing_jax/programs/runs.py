@@ -13,12 +13,12 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Bool, Float, Int
 
 from ..control import AbstractScheme, ClosedLoop, build_loop
 from ..model import Plant, assemble
 from ..params import Parameters
-from ..simulate import History, growth_rate, replace_controller, run
+from ..simulate import History, decaying, growth_rate, replace_controller, run, run_energy
 
 __all__ = [
     "RunOptions",
@@ -71,11 +71,8 @@ def initial_state(
     return jnp.real(v / tip) * aileron
 
 
-def _integrate(loop, speed, x0, options: RunOptions) -> History:
-    return run(
-        loop,
-        speed,
-        x0,
+def _settings(options: RunOptions) -> dict:
+    return dict(
         duration=options.duration,
         sample_rate=options.sample_rate,
         rtol=options.rtol,
@@ -92,7 +89,7 @@ def run_loop(
 ) -> History:
     """One run of ``loop`` at ``speed`` (m/s) from plant state ``x0``, its controller's
     design fixed at that speed first."""
-    return _integrate(replace_controller(loop, speed), speed, x0, options)
+    return run(replace_controller(loop, speed), speed, x0, **_settings(options))
 
 
 def closed_loop_run(
@@ -114,8 +111,10 @@ def growth_rates(
     speeds: Float[Array, " n"],
     x0: Float[Array, " m"],
     options: RunOptions,
-) -> tuple[Float[Array, " n"], Int[Array, " n"]]:
-    """Energy growth rates (1/s) of runs at each speed, side by side, and their statuses."""
+) -> tuple[Float[Array, " n"], Bool[Array, " n"], Int[Array, " n"]]:
+    """Energy growth rates (1/s) of runs at each speed, side by side, their verdicts
+    (:func:`harwing_jax.simulate.decaying`) and their statuses. Only the energies of the
+    runs are kept (:func:`harwing_jax.simulate.run_energy`)."""
     loop = build_loop(parameters, scheme, "modal")
     # The designs one speed at a time (LAPACK inside: see harwing_jax.services.batch on
     # jaxlib's CPU pool), then the runs side by side: their right-hand sides are matrix-
@@ -123,7 +122,7 @@ def growth_rates(
     loops = jax.lax.map(lambda u: replace_controller(loop, u), speeds)
 
     def one(loop_u, u):
-        h = _integrate(loop_u, u, x0, options)
-        return growth_rate(h), h.status
+        trace = run_energy(loop_u, u, x0, **_settings(options))
+        return growth_rate(trace), decaying(trace), trace.status
 
     return jax.vmap(one)(loops, speeds)

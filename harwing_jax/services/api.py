@@ -23,7 +23,7 @@ from ..params import Config, Parameters
 from ..programs import SearchRange
 from ..status import Status, divergence_message
 from . import aot
-from .prepare import raise_for, resolve_scheme, resolve_search, state_count
+from .prepare import host_only, raise_for, resolve_scheme, resolve_search, state_count
 from .resources import check_memory
 
 __all__ = [
@@ -96,6 +96,7 @@ def _run(cfg: Config, control, speed_min, speed_max, gradient: bool):
 _flutter_loop = eqx.filter_jit(programs.flutter_loop)
 
 
+@host_only
 def system(cfg: Config, control="none") -> ClosedLoop:
     """The closed loop of ``cfg`` on the flutter analyses' lag states: a linear system of
     the airspeed."""
@@ -103,6 +104,7 @@ def system(cfg: Config, control="none") -> ClosedLoop:
     return _flutter_loop(programs.as_arrays(cfg.parameters), scheme)
 
 
+@host_only
 def flutter_point(cfg: Config, control="none", *, speed_min=None, speed_max=None):
     """The critical point of ``cfg`` closed by ``control`` (arrays, statuses as integers).
 
@@ -138,6 +140,7 @@ def report(point: CriticalPoint, control_name: str, search: SearchRange) -> Flut
     )
 
 
+@host_only
 def flutter(cfg: Config, control="none", *, speed_min=None, speed_max=None) -> FlutterReport:
     """Flutter and divergence speeds of a configuration, as plain numbers.
 
@@ -147,6 +150,7 @@ def flutter(cfg: Config, control="none", *, speed_min=None, speed_max=None) -> F
     return report(point, scheme.name, search)
 
 
+@host_only
 def flutter_with_gradient(
     cfg: Config, control="none", *, speed_min=None, speed_max=None
 ) -> tuple[FlutterReport, Parameters]:
@@ -156,6 +160,7 @@ def flutter_with_gradient(
     return report(point, scheme.name, search), grad
 
 
+@host_only
 def flutter_speed_gradient(cfg: Config, control="none", *, speed_min=None, speed_max=None):
     """Flutter speed (m/s) and its exact (implicit) gradient, a Parameters-shaped pytree."""
     _, _, point, grad = _run(cfg, control, speed_min, speed_max, True)

@@ -28,7 +28,7 @@ from ..model import compact_lag
 from ..params import Config
 from ..rules import Real, Reals, float_vector
 from ..status import Status
-from .prepare import resolve_scheme, resolve_search, state_count
+from .prepare import host_only, resolve_scheme, resolve_search, state_count
 from .resources import check_memory
 
 __all__ = ["BatchReport", "flutter_batch", "vary", "with_value"]
@@ -66,6 +66,27 @@ def _batch(stacked, scheme, search, gradient: bool):
     return jax.lax.map(lambda p: programs.analyse(p, scheme, search, gradient), stacked)
 
 
+CHUNK = 256
+"""Members per call of a long batch: progress is reported between calls, and every call
+but the last has this one shape (the last is padded to it), so one program serves all."""
+
+
+def _in_chunks(stacked, n: int, scheme, search, gradient: bool, progress):
+    if n <= CHUNK:
+        return jax.device_get(_batch(stacked, scheme, search, gradient))
+    parts = []
+    for start in range(0, n, CHUNK):
+        stop = min(start + CHUNK, n)
+        index = np.minimum(np.arange(start, start + CHUNK), n - 1)  # pad with the last
+        chunk = jtu.tree_map(lambda x: x[index], stacked)
+        out = jax.device_get(_batch(chunk, scheme, search, gradient))
+        parts.append(jtu.tree_map(lambda x: x[: stop - start], out))
+        if progress:
+            progress(f"batch: {stop} of {n} members done")
+    return jtu.tree_map(lambda *xs: np.concatenate(xs), *parts)
+
+
+@host_only
 def flutter_batch(
     configs: Sequence[Config],
     control="none",
@@ -73,12 +94,14 @@ def flutter_batch(
     gradient: bool = False,
     speed_min=None,
     speed_max=None,
+    progress=None,
 ) -> BatchReport:
     """Flutter and divergence of every configuration in ``configs`` (and, with
     ``gradient``, d(flutter speed)/d(key) for every float key of wing, air and dampers).
 
     The configurations must share their discretisation and search settings (the shapes of
-    the compiled program); their parameters may all differ."""
+    the compiled program); their parameters may all differ. A batch of more than CHUNK
+    members runs CHUNK at a time, and ``progress(message)``, if given, hears of each."""
     if isinstance(configs, Config) or not isinstance(configs, Sequence) or not configs:
         raise ValueError("configs: expected a non-empty list of Configs")
     first = configs[0]
@@ -98,13 +121,13 @@ def flutter_batch(
         probes=len(configs),
         what=f"a batch of {len(configs)}",
         eigenvalues_only=True,
+        count="configs",
     )
     stacked = jtu.tree_map(
         lambda *xs: jnp.asarray(np.stack([np.asarray(x, dtype=float) for x in xs])),
         *[cfg.parameters for cfg in configs],
     )
-    cps, grads = _batch(stacked, scheme, search, gradient)
-    cps, grads = jax.device_get((cps, grads))
+    cps, grads = _in_chunks(stacked, len(configs), scheme, search, gradient, progress)
     f_status = [Status(int(x)) for x in cps.flutter_status]
     d_status = [Status(int(x)) for x in cps.divergence_status]
     found = [st == Status.FOUND for st in f_status]
@@ -138,6 +161,7 @@ def _member_values(stacked, name: str) -> np.ndarray:
     return values.reshape(-1)
 
 
+@host_only
 def with_value(cfg: Config, name: str, value: float) -> Config:
     """``cfg`` with the float key ``name`` (``section.key`` or ``section.key[i]``) set."""
     if not isinstance(name, str):
@@ -163,6 +187,7 @@ def with_value(cfg: Config, name: str, value: float) -> Config:
     )
 
 
+@host_only
 def vary(
     cfg: Config,
     name: str,
@@ -172,11 +197,17 @@ def vary(
     gradient: bool = False,
     speed_min=None,
     speed_max=None,
+    progress=None,
 ) -> BatchReport:
     """A parameter study: the flutter of ``cfg`` with the float key ``name`` at each value
     (every value is validated as the key's own)."""
     values = float_vector("values", values)
     configs = [with_value(cfg, name, float(v)) for v in values]
     return flutter_batch(
-        configs, control, gradient=gradient, speed_min=speed_min, speed_max=speed_max
+        configs,
+        control,
+        gradient=gradient,
+        speed_min=speed_min,
+        speed_max=speed_max,
+        progress=progress,
     )

@@ -13,7 +13,7 @@ from ..design import calibrate_stiffness
 from ..params import Config, scale_stiffness
 from ..status import Status
 from .api import flutter
-from .prepare import NumericalFailure, check_speed, resolve_scheme, resolve_search
+from .prepare import NumericalFailure, check_speed, host_only, resolve_scheme, resolve_search
 
 __all__ = ["Calibration", "calibrate"]
 
@@ -35,6 +35,7 @@ class Calibration:
 _calibrate = eqx.filter_jit(calibrate_stiffness)
 
 
+@host_only
 def calibrate(cfg: Config, target_speed: float, control="none") -> Calibration:
     """F such that the wing with stiffnesses times F flutters at ``target_speed`` (m/s)."""
     target = check_speed(target_speed, "target_speed")

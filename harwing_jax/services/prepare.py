@@ -8,12 +8,14 @@ command line adds its flag names.
 
 from __future__ import annotations
 
+import functools
 import numbers
 
 import jax
 import numpy as np
 
 from ..config import check_speed_range, validate
+from ..config.validation import SPEED_HIGHEST
 from ..control import AbstractScheme, scheme_named
 from ..model import plant_states
 from ..params import Config
@@ -24,6 +26,7 @@ from .resources import grid_size
 
 __all__ = [
     "NumericalFailure",
+    "host_only",
     "check_devices",
     "check_speed",
     "check_speeds",
@@ -40,6 +43,31 @@ class NumericalFailure(FloatingPointError):
     def __init__(self, status: Status, message: str):
         super().__init__(message)
         self.status = status
+
+
+def host_only(call):
+    """Refuse ``call`` under a JAX transformation, before anything is read.
+
+    A configuration-level call checks its inputs as Python numbers and returns host values:
+    under ``jax.grad`` a traced input would be read as its value (its gradient cut to an
+    exact, silent 0), under ``jax.jit`` or ``vmap`` it cannot be read at all. Either way the
+    caller is pointed to the pure programs, which transform."""
+
+    @functools.wraps(call)
+    def checked(*args, **kwargs):
+        leaves = jax.tree_util.tree_leaves((args, kwargs))
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            raise TypeError(
+                f"harwing_jax.{call.__name__} takes and returns host values and carries no "
+                "gradient, so it cannot run under jax.jit, grad or vmap; transform the pure "
+                "programs instead: harwing_jax.programs.flutter_point, "
+                "flutter_value_and_grad, analyse, tracked_sweep, closed_loop_run, "
+                "growth_rates (inputs from programs.as_arrays(cfg.parameters) and "
+                "harwing_jax.control.scheme_named)"
+            )
+        return call(*args, **kwargs)
+
+    return checked
 
 
 def raise_for(status, where: str) -> Status:
@@ -89,13 +117,19 @@ def check_speed(speed, name: str = "speed") -> float:
     return float(Real(gt=0).check(name, speed, "m/s"))
 
 
-def check_speeds(speeds) -> np.ndarray:
-    """A grid of at least two finite speeds >= 0 (m/s)."""
+def check_speeds(speeds, *, positive_because: str | None = None) -> np.ndarray:
+    """A grid of at least two finite speeds in [0, SPEED_HIGHEST] m/s (the flutter search's
+    own upper bound, :mod:`harwing_jax.config.validation`); ``positive_because``: why 0 is
+    refused too (the caller's scheme cannot be analysed at rest), said in the message."""
     speeds = float_vector("speeds", speeds, "m/s")
     if speeds.shape[0] < 2:
         raise ValueError("speeds: need at least two speeds (MIN MAX N with N >= 2)")
     if not (np.all(np.isfinite(speeds)) and np.all(speeds >= 0)):
         raise ValueError("speeds: every speed must be finite and >= 0 m/s")
+    if not np.all(speeds <= SPEED_HIGHEST):
+        raise ValueError(f"speeds: every speed must be <= {SPEED_HIGHEST:g} m/s")
+    if positive_because and not np.all(speeds > 0):
+        raise ValueError(f"speeds: 0 m/s is invalid here: {positive_because}")
     return speeds
 
 

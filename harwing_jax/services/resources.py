@@ -2,8 +2,8 @@
 
 Memory is estimated from the sizes before anything is allocated, so that a request that
 cannot fit is refused with a one-line message (CLI exit 2) instead of an XLA allocation
-failure after minutes of work. The limit is ``HARWING_MEMORY_LIMIT_GB`` (gigabytes) if set,
-else half the machine's memory, at most 16 GiB.
+failure after minutes of work. The limit and the refusal are
+:mod:`harwing_jax.budget`'s (``HARWING_MEMORY_LIMIT_GB``), shared with every other estimate.
 
 The persistent compilation cache (``enable_compilation_cache``) keeps XLA's compiled programs
 between runs, in ``$HARWING_CACHE_DIR`` or else ``$XDG_CACHE_HOME/harwing_jax`` (by default
@@ -16,48 +16,39 @@ import math
 import os
 import pathlib
 
+from ..budget import check_bytes
+
 __all__ = [
     "PROBES_PER_DECADE",
     "cache_dir",
     "check_memory",
     "enable_compilation_cache",
     "grid_size",
-    "memory_limit",
+    "run_memory",
     "sweep_chunk",
 ]
 
 PROBES_PER_DECADE = 8
 """Below this density a geometric grid can step over a crossing on the paper's wing (a
 ratio of about 1.33 between probes is the coarsest that never did in the tests)."""
-_GIB = 1024**3
 
 
 def grid_size(n_speeds: int, speed_min: float, speed_max: float) -> int:
     """The probes of a search: ``flutter.n_speeds``, raised to at least
     PROBES_PER_DECADE per decade of the range (so a wide range is searched as finely as a
-    narrow one, and gives the same answer)."""
-    decades = math.log10(speed_max / speed_min)
+    narrow one, and gives the same answer).
+
+    The range is :func:`harwing_jax.config.check_speed_range`'s (at most 12 decades, so at
+    most 97 probes); a range that is not two finite speeds 0 < speed_min < speed_max is
+    refused here too (ValueError), never turned into an infinite number of probes."""
+    lo, hi = float(speed_min), float(speed_max)
+    if not (0 < lo < hi and math.isfinite(hi)):
+        raise ValueError(
+            f"flutter.speed_min, flutter.speed_max = {lo!r}, {hi!r} is invalid: the search "
+            "range must be finite with 0 < speed_min < speed_max (m/s)"
+        )
+    decades = math.log10(hi) - math.log10(lo)  # no overflow of the ratio hi / lo
     return max(int(n_speeds), math.ceil(PROBES_PER_DECADE * decades) + 1)
-
-
-def memory_limit() -> int:
-    """Bytes a single computation may use."""
-    text = os.environ.get("HARWING_MEMORY_LIMIT_GB")
-    if text:
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(
-                f"HARWING_MEMORY_LIMIT_GB = {text!r} is invalid: must be a number of gigabytes"
-            ) from None
-        if not value > 0:
-            raise ValueError(f"HARWING_MEMORY_LIMIT_GB = {text!r} is invalid: must be > 0")
-        return int(value * _GIB)
-    try:
-        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        physical = 8 * _GIB
-    return int(min(physical // 2, 16 * _GIB))
 
 
 def _per_solve(n_states: int) -> int:
@@ -67,21 +58,33 @@ def _per_solve(n_states: int) -> int:
 
 
 def check_memory(
-    n_states: int, *, probes: int, what: str, eigenvalues_only: bool = False, batch: int = 1
+    n_states: int,
+    *,
+    probes: int,
+    what: str,
+    eigenvalues_only: bool = False,
+    batch: int = 1,
+    count: str = "flutter.n_speeds",
 ) -> None:
     """ValueError if ``what`` would need more memory than :func:`memory_limit`.
 
-    ``probes`` counts the speeds whose eigenvalues are kept; ``batch`` the systems solved
-    side by side."""
+    ``probes`` counts the speeds (or members) whose eigenvalues are kept, ``count`` names
+    what sets that number; ``batch`` the systems solved side by side. The message blames
+    whichever of the two, the kept eigenvalues or the model's matrices, needs more."""
     kept = 16 * n_states * probes * (1 if eigenvalues_only else 3) * max(batch, 1)
-    need = kept + _per_solve(n_states) * max(batch, 1)
-    limit = memory_limit()
-    if need > limit:
-        raise ValueError(
-            f"model.n_strips: {what} with {n_states} states needs about {need / _GIB:.1f} GiB, "
-            f"more than the limit of {limit / _GIB:.1f} GiB (HARWING_MEMORY_LIMIT_GB); use "
-            "fewer strips, modes or speeds"
-        )
+    solves = _per_solve(n_states) * max(batch, 1)
+    if kept >= solves:
+        cause, remedy = count, f"use fewer {count.rsplit('.', 1)[-1].replace('n_', '')}"
+    else:
+        cause, remedy = "model.n_strips", "use fewer strips, modes or dampers"
+    check_bytes(kept + solves, what=f"{what} with {n_states} states", cause=cause, remedy=remedy)
+
+
+def run_memory(n_save: int, floats_per_sample: int, members: int = 1) -> int:
+    """Bytes of ``members`` time-domain runs side by side that keep ``floats_per_sample``
+    floats at each of ``n_save`` saved instants: the saved arrays, twice (XLA's stacked
+    scan output and the copy handed back)."""
+    return 2 * 8 * int(n_save) * int(floats_per_sample) * max(int(members), 1)
 
 
 def sweep_chunk(n_states: int) -> int:

@@ -18,17 +18,28 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import programs
+from ..budget import check_bytes, size_text
 from ..config import check_speed_range
 from ..params import Config
 from ..programs import RunOptions
 from ..rules import float_vector
-from ..simulate import History
+from ..simulate import History, at_rest, decaying
 from ..status import Status
 from .api import flutter
-from .prepare import check_speed, raise_for, resolve_scheme
+from .prepare import (
+    NumericalFailure,
+    check_speed,
+    host_only,
+    raise_for,
+    resolve_scheme,
+    state_count,
+)
+from .resources import run_memory
 
 __all__ = [
     "BISECTION_TOLERANCE",
+    "CHECKED_RTOL",
+    "RESOLVED_AMPLITUDE",
     "SemiActiveFlutter",
     "SimulationReport",
     "growth_rates",
@@ -39,6 +50,19 @@ __all__ = [
 
 BISECTION_TOLERANCE = 0.05
 """m/s: the semi-active flutter speed is bracketed to this width (docs/conventions.md §8)."""
+
+RESOLVED_AMPLITUDE = 1e4
+"""The initial state's largest entry must exceed simulation.atol this many times: below
+that the solver's error control is absolute, and a verdict measures round-off."""
+
+CHECKED_RTOL = 1e-6
+"""Runs at a looser simulation.rtol (or an atol looser than CHECKED_RTOL times the initial
+state) are believed only after a convergence check: the verdicts that decide the answer
+are rerun at tolerances 100 times tighter and must agree. The default tolerances (1e-8,
+1e-10) are tighter; the test suite checks them by halving."""
+
+TIGHTENING = 100.0
+"""How much tighter the convergence check's rerun is."""
 
 
 def _check_duration(duration, sample_rate) -> tuple[float, float]:
@@ -67,6 +91,37 @@ def _options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
     return RunOptions(duration=duration, sample_rate=sample_rate, rtol=sim.rtol, atol=sim.atol)
 
 
+def _tighter(options: RunOptions) -> RunOptions:
+    return dataclasses.replace(
+        options, rtol=options.rtol / TIGHTENING, atol=options.atol / TIGHTENING
+    )
+
+
+def _samples(options: RunOptions) -> int:
+    return int(round(options.duration * options.sample_rate)) + 1
+
+
+def _check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, states: bool):
+    """The memory estimate of ``members`` runs side by side, before any is traced: a run
+    that keeps its histories (``states``) keeps every state, command and moment at each
+    sample; a grid of runs keeps only the energy (run_energy)."""
+    n_dampers = len(np.atleast_1d(np.asarray(cfg.dampers.positions)))
+    per_sample = state_count(cfg, scheme, "modal") + 3 * n_dampers + 5 if states else 1
+    need = run_memory(_samples(options), per_sample, members)
+    what = (
+        f"{members} run(s) of {options.duration:g} s at {options.sample_rate:g} Hz "
+        f"({_samples(options)} samples{f' of {per_sample} values' if states else ''})"
+    )
+    check_bytes(
+        need,
+        what=what,
+        cause="simulation.duration",
+        remedy="shorten the run or lower simulation.sample_rate",
+    )
+    return need
+
+
+@host_only
 def reference_speed(cfg: Config) -> tuple[float, bool]:
     """(speed, found): the uncontrolled flutter speed of ``cfg`` (m/s), or its
     ``flutter.speed_max`` where it does not flutter in its range."""
@@ -81,6 +136,7 @@ def _initial(parameters, speed, aileron):
     return programs.initial_state(programs.uncontrolled_plant(parameters), speed, aileron)
 
 
+@host_only
 def initial_state(cfg: Config, speed: float | None = None) -> np.ndarray:
     """The initial plant state of every run (docs/conventions.md §8): the critical
     eigenvector of the uncontrolled wing at ``speed`` (default: its flutter speed, see
@@ -96,7 +152,24 @@ def initial_state(cfg: Config, speed: float | None = None) -> np.ndarray:
             "simulation.initial_aileron_deg: the critical mode does not move the tip aileron, "
             "so the initial condition cannot be scaled by it"
         )
+    _check_resolved(cfg, x0)
     return x0
+
+
+def _check_resolved(cfg: Config, x0: np.ndarray) -> None:
+    sim = cfg.simulation
+    size = float(np.max(np.abs(x0)))
+    if not size > RESOLVED_AMPLITUDE * sim.atol:
+        deg = sim.initial_aileron_deg
+        need = RESOLVED_AMPLITUDE * sim.atol / size * abs(deg) if size > 0 else math.inf
+        raise ValueError(
+            f"simulation.initial_aileron_deg = {deg!r} with simulation.atol = {sim.atol!r}: "
+            f"the run would have nothing to measure; its largest initial state ({size:.3g}) "
+            "must exceed "
+            f"{RESOLVED_AMPLITUDE:g} x simulation.atol"
+            + (f", i.e. |initial_aileron_deg| > {need:.3g}" if math.isfinite(need) else "")
+            + ", or lower simulation.atol"
+        )
 
 
 _closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
@@ -113,6 +186,9 @@ class SimulationReport:
     growth_rate_per_s: float | None
     """d ln E / dt of the structural-energy envelope over the last half (per energy; twice
     the amplitude's rate); +inf when the run diverged past 100 times its initial energy."""
+    verdict: str
+    """"decaying", "at rest" (decaying: the energy no longer changes, whatever the sign of
+    a round-off growth rate), "not decaying" or "diverged" (docs/conventions.md §8)."""
     diverged: bool
     peak_tip_plunge_m: float
     peak_tip_pitch_deg: float
@@ -121,6 +197,9 @@ class SimulationReport:
     """Largest |hinge moment| / r_D per damper (N): the force of a damper on the lever arm."""
     solver_steps: int
     solver_status: str
+    convergence: str
+    """"not checked" at tolerances tighter than CHECKED_RTOL, else "verdict unchanged at
+    100 times tighter tolerances" (a run whose verdict changes raises instead)."""
     history: History
 
     def to_dict(self) -> dict:
@@ -132,19 +211,53 @@ class SimulationReport:
         return out
 
 
+def _verdict(history: History) -> str:
+    if int(history.diverged_segment) > 0:
+        return "diverged"
+    if not bool(decaying(history)):
+        return "not decaying"
+    return "at rest" if bool(at_rest(history.energy)) else "decaying"
+
+
+def _needs_check(cfg: Config, x0) -> bool:
+    sim = cfg.simulation
+    return sim.rtol > CHECKED_RTOL or sim.atol > CHECKED_RTOL * float(np.max(np.abs(x0)))
+
+
+def _unresolved(cfg: Config, speeds: str) -> NumericalFailure:
+    sim = cfg.simulation
+    return NumericalFailure(
+        Status.NOT_CONVERGED,
+        f"simulation.rtol = {sim.rtol:g}, simulation.atol = {sim.atol:g} do not resolve the "
+        f"run: its verdict at {speeds} m/s changes when both are {TIGHTENING:g} times "
+        "tighter; tighten them",
+    )
+
+
+@host_only
 def simulate(
-    cfg: Config, speed: float, control="none", *, duration=None, sample_rate=None
+    cfg: Config, speed: float, control="none", *, duration=None, sample_rate=None, progress=None
 ) -> SimulationReport:
     """Run ``cfg`` closed by ``control`` at ``speed`` (m/s) from the initial condition of
     docs/conventions.md §8 (:func:`initial_state`).
 
+    The memory of the run is estimated first (ValueError over HARWING_MEMORY_LIMIT_GB).
+    At tolerances looser than CHECKED_RTOL the run is repeated 100 times tighter and its
+    verdict must not change (NumericalFailure, status NOT_CONVERGED, if it does).
     FloatingPointError when the solver fails (its step limit or a non-finite state)."""
     scheme = resolve_scheme(cfg, control, linear=False)
     speed = check_speed(speed)
     options = _options(cfg, duration, sample_rate)
+    need = _check_run_memory(cfg, scheme, options, 1, states=True)
     x0 = initial_state(cfg)
+    if progress:
+        progress(
+            f"simulate: {scheme.name} at {speed:g} m/s, {options.duration:g} s, "
+            f"{_samples(options)} samples (about {size_text(need)})"
+        )
+    parameters = programs.as_arrays(cfg.parameters)
     history, rate = _closed_loop_run(
-        programs.as_arrays(cfg.parameters), scheme, np.float64(speed), jnp.asarray(x0), options
+        parameters, scheme, np.float64(speed), jnp.asarray(x0), options
     )
     history, rate = jax.device_get((history, rate))
     if int(history.failed_segment) > 0:
@@ -154,11 +267,25 @@ def simulate(
             f"at t = {t:.4g} s ({scheme.name}, {speed} m/s); loosen simulation.rtol/atol or "
             "shorten the run",
         )
+    verdict = _verdict(history)
+    convergence = "not checked"
+    if _needs_check(cfg, x0):
+        if progress:
+            progress(f"simulate: convergence check at {TIGHTENING:g} times tighter tolerances")
+        tight, _ = jax.device_get(
+            _closed_loop_run(
+                parameters, scheme, np.float64(speed), jnp.asarray(x0), _tighter(options)
+            )
+        )
+        if int(tight.failed_segment) > 0 or _verdict(tight) != verdict:
+            raise _unresolved(cfg, f"{speed:g}")
+        convergence = f"verdict unchanged at {TIGHTENING:g} times tighter tolerances"
     lever = float(cfg.dampers.lever_arm)
     return SimulationReport(
         control=scheme.name,
         speed_m_s=speed,
         growth_rate_per_s=float(rate),
+        verdict=verdict,
         diverged=bool(history.diverged_segment > 0),
         peak_tip_plunge_m=float(np.abs(history.tip[:, 0]).max()),
         peak_tip_pitch_deg=float(np.rad2deg(np.abs(history.tip[:, 1]).max())),
@@ -166,6 +293,7 @@ def simulate(
         peak_damper_force_n=(np.abs(history.moment).max(axis=0) / lever).tolist(),
         solver_steps=int(history.steps),
         solver_status=_SOLVER_STATUS[Status(int(history.status))],
+        convergence=convergence,
         history=history,
     )
 
@@ -174,28 +302,46 @@ _SOLVER_STATUS = {Status.FOUND: "successful", Status.DIVERGED: "diverged (stoppe
 """The ``solver_status`` a report gives (a failed run raises instead)."""
 
 
-def _runner(cfg: Config, scheme, duration=None, reference: float | None = None):
-    """speeds -> growth rates of ``cfg`` closed by ``scheme``: the initial state and the
-    settings resolved once, so that a bisection pays only for its runs."""
-    options = _options(cfg, duration)
-    parameters = programs.as_arrays(cfg.parameters)
-    x0 = jnp.asarray(initial_state(cfg, reference))
+class _Runner:
+    """speeds -> (growth rates, decaying) of ``cfg`` closed by ``scheme``: the initial
+    state and the settings resolved once, so that a bisection pays only for its runs."""
 
-    def rates(speeds) -> np.ndarray:
+    def __init__(self, cfg: Config, scheme, duration=None, reference: float | None = None):
+        self.cfg, self.scheme = cfg, scheme
+        self.options = _options(cfg, duration)
+        self.parameters = programs.as_arrays(cfg.parameters)
+        self.x0 = initial_state(cfg, reference)
+        self.checked = _needs_check(cfg, self.x0)
+
+    def __call__(self, speeds, tight: bool = False) -> tuple[np.ndarray, np.ndarray]:
         speeds = float_vector("speeds", speeds, "m/s")
         for u in speeds:
             check_speed(float(u), "speeds")
-        out, _ = _growth_rates(parameters, scheme, jnp.asarray(speeds), x0, options)
-        return np.asarray(out)
+        options = _tighter(self.options) if tight else self.options
+        _check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
+        rates, decays, _ = _growth_rates(
+            self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(self.x0), options
+        )
+        return np.asarray(rates), np.asarray(decays)
 
-    return rates
+    def confirm(self, speeds, decays) -> None:
+        """The convergence check of loose tolerances (CHECKED_RTOL): the verdicts at
+        ``speeds`` rerun tighter must equal ``decays``."""
+        if not self.checked:
+            return
+        _, tight = self(speeds, tight=True)
+        changed = [u for u, a, b in zip(speeds, decays, tight, strict=True) if a != b]
+        if changed:
+            raise _unresolved(self.cfg, ", ".join(f"{u:.4g}" for u in changed))
 
 
+@host_only
 def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.ndarray:
     """Energy growth rates (1/s) of runs at each speed, one vmapped call; NaN where a run
-    failed, +inf where it diverged."""
+    failed, +inf where it diverged. (A run at rest has a round-off rate of either sign:
+    :func:`semi_active_flutter` and :func:`simulate` give the verdict.)"""
     speeds = float_vector("speeds", speeds, "m/s")  # before the loop is built
-    return _runner(cfg, resolve_scheme(cfg, control, linear=False), duration)(speeds)
+    return _Runner(cfg, resolve_scheme(cfg, control, linear=False), duration)(speeds)[0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,45 +357,46 @@ class SemiActiveFlutter:
     growth_rates_per_s: list
 
 
+@host_only
 def semi_active_flutter(
     cfg: Config, control, *, speed_min=None, speed_max=None, n_grid: int = 12, progress=None
 ) -> SemiActiveFlutter:
-    """Growth rates on a vmapped grid of speeds, then bisection of the first bracket to
+    """Verdicts on a vmapped grid of speeds, then bisection of the first bracket to
     BISECTION_TOLERANCE. The grid spans [0.8, 2.5] times the uncontrolled flutter speed
-    unless given. A diverged run grows; a run whose solver failed counts as not decaying
-    too (the conservative reading), and ``reason`` names the speeds where that happened."""
+    unless given. A run decays when its energy envelope falls or it has come to rest
+    (:func:`harwing_jax.simulate.decaying`); a diverged run grows; a run whose solver
+    failed counts as not decaying too (the conservative reading), and ``reason`` names the
+    speeds where that happened. At loose tolerances (CHECKED_RTOL) the verdicts that
+    decide the answer are rerun tighter and must agree (NumericalFailure otherwise)."""
     scheme = resolve_scheme(cfg, control, linear=False)
+    options = _options(cfg)
+    _check_run_memory(cfg, scheme, options, n_grid, states=False)
     reference, found = reference_speed(cfg)  # the one uncontrolled search of this call
     ref = reference if found else reference / 2.5
     speed_min = 0.8 * ref if speed_min is None else speed_min
     speed_max = 2.5 * ref if speed_max is None else speed_max
     lo, hi = check_speed_range(speed_min, speed_max)
     grid = np.linspace(lo, hi, n_grid)
-    growth = _runner(cfg, scheme, reference=reference)
-    rates = growth(grid)
+    growth = _Runner(cfg, scheme, reference=reference)
     if progress:
-        progress(f"{scheme.name}: growth rates on {n_grid} speeds in [{lo:.3g}, {hi:.3g}] m/s")
-    grows = ~(rates < 0)  # NaN (failure) counts as not decaying, conservatively
+        halvings = math.ceil(math.log2((hi - lo) / (n_grid - 1) / BISECTION_TOLERANCE))
+        progress(
+            f"{scheme.name}: {n_grid} runs of {options.duration:g} s on [{lo:.3g}, {hi:.3g}] "
+            f"m/s, then about {max(halvings, 0)} bisection runs"
+        )
+    rates, decays = growth(grid)
+    grows = ~decays  # a failed run (NaN) counts as not decaying, conservatively
+
+    def unfound(reason: str, deciding) -> SemiActiveFlutter:
+        growth.confirm(grid[deciding], decays[deciding])
+        return SemiActiveFlutter(
+            scheme.name, False, reason, None, None, grid.tolist(), rates.tolist()
+        )
+
     if grows[0]:
-        return SemiActiveFlutter(
-            scheme.name,
-            False,
-            "not decaying at the lowest speed searched",
-            None,
-            None,
-            grid.tolist(),
-            rates.tolist(),
-        )
+        return unfound("not decaying at the lowest speed searched", [0])
     if not grows.any():
-        return SemiActiveFlutter(
-            scheme.name,
-            False,
-            "decaying at every speed searched",
-            None,
-            None,
-            grid.tolist(),
-            rates.tolist(),
-        )
+        return unfound("decaying at every speed searched", [n_grid - 1])
     k = int(np.argmax(grows))
     a, b = float(grid[k - 1]), float(grid[k])
     failed = [b] if np.isnan(rates[k]) else []
@@ -257,10 +404,13 @@ def semi_active_flutter(
         progress(f"{scheme.name}: bisecting [{a:.4g}, {b:.4g}] m/s to {BISECTION_TOLERANCE} m/s")
     while b - a > BISECTION_TOLERANCE:
         mid = 0.5 * (a + b)
-        r = growth(mid)[0]
+        r, d = (x[0] for x in growth(mid))
         if np.isnan(r):
             failed.append(mid)
-        a, b = (mid, b) if r < 0 else (a, mid)
+        if progress:
+            progress(f"{scheme.name}: {mid:.4g} m/s {'decays' if d else 'does not decay'}")
+        a, b = (mid, b) if d else (a, mid)
+    growth.confirm([a, b], [True, False])
     reason = "found"
     if failed:
         speeds = ", ".join(f"{u:.4g}" for u in failed)

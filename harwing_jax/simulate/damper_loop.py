@@ -21,9 +21,15 @@ Time integration (tolerances on the scaled states)
 - Tsit5 with a PI controller (pcoeff 0.4, icoeff 0.3). Near saturation the z equation has
   the eigenvalue -2 A/z_u |xdot|, so mid-stroke an explicit method runs on its stability
   limit and takes about 2.3 M A/z_u steps per cycle whatever the frequency: that count
-  sets the default step bound. An implicit solver costs more per step than it saves at
-  the strokes of interest (a few cm and below); the plain I controller chatters on the
-  stability limit, which the PI controller does not.
+  sets the default step bound per cycle (:func:`steps_per_cycle`), and a stroke that
+  would need more than 2^26 steps per cycle, or whose dense output would exceed the
+  memory budget (:mod:`harwing_jax.budget`), is refused before anything is traced. An
+  implicit solver costs more per step than it saves at the strokes of interest (a few cm
+  and below); the plain I controller chatters on the stability limit, which the PI
+  controller does not.
+- Each cycle is its own solve over the phase [0, 1] (the drive is 1-periodic), the
+  cycles before the reported one in a ``lax.scan`` without dense output, so that memory
+  does not grow with ``cycles`` and no list of step times grows with it either.
 - The dissipated energy is a state, E' = f xdot, and the energy per cycle a difference of
   two step ends; the peak force is refined off the output grid by Newton on df/dtau
   (analytic, from the vector field) along the dense output.
@@ -44,7 +50,6 @@ before the one jitted core, so new values reuse the compiled program.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import diffrax
@@ -63,16 +68,12 @@ from ..devices.mr_damper import (
     z_rate,
 )
 from ..params import MRDamper
-from ..rules import Integer, Real, is_host_value, require_x64, rule_of, unit_of
 from ..status import Status, error_if
+from .loop_inputs import check_damper_loop_inputs
 
-__all__ = ["DamperLoop", "check_damper_loop_inputs", "damper_loop"]
+__all__ = ["DamperLoop", "damper_loop"]
 
 _TWO_PI = 2.0 * math.pi
-_CYCLES = Integer(1, 100_000)
-_N_SAVE = Integer(8, 1_000_000)
-_MAX_STEPS = Integer(1, 1 << 26)
-_TOLERANCE = Real(gt=0, lt=1)
 
 
 class DamperLoop(eqx.Module):
@@ -205,10 +206,38 @@ class _Numerics(eqx.Module):
     solver: diffrax.AbstractSolver
     adjoint: diffrax.AbstractAdjoint
     max_steps: int
+    """Solver steps per cycle."""
     cycles: int
     n_save: int
     throw: bool
     """Raise at run time on failure (:func:`harwing_jax.status.error_if`)."""
+
+
+# The drive is 1-periodic in the phase, so every cycle is the same solve over [0, 1] from
+# its own initial state: the reversals are the two constants below whatever the cycle
+# count (a list of 3 x cycles step times would be folded into the program), and only the
+# reported cycle keeps the dense output that the peak refinement reads.
+_REVERSALS = np.array([0.25, 0.75])
+
+
+def _cycle(numerics: _Numerics, d: _Drive, y0, rtol, atol, saveat):
+    # PI (0.4, 0.3): mid-stroke Tsit5 sits on its stability limit, where the plain I
+    # controller chatters between accepting and rejecting.
+    pid = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.4, icoeff=0.3)
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(_vector_field),
+        numerics.solver,
+        t0=0.0,
+        t1=1.0,
+        dt0=None,
+        y0=y0,
+        args=d,
+        saveat=saveat,
+        stepsize_controller=diffrax.ClipStepSizeController(pid, step_ts=_REVERSALS),
+        max_steps=numerics.max_steps,
+        adjoint=numerics.adjoint,
+        throw=False,
+    )
 
 
 @eqx.filter_jit
@@ -216,35 +245,36 @@ def _loop_core(mr, M, f, v, z0, u0, rtol, atol, numerics: _Numerics) -> DamperLo
     cycles = numerics.cycles
     z_scale, e_scale = _scales(mr, M, f, v)
     d = _Drive(mr, M, f, v, z_scale, e_scale)
-    tau = np.linspace(cycles - 1.0, float(cycles), numerics.n_save + 1)
-    # PI (0.4, 0.3): mid-stroke Tsit5 sits on its stability limit, where the plain I
-    # controller chatters between accepting and rejecting.
-    pid = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.4, icoeff=0.3)
-    kinks = np.concatenate([0.25 + 0.5 * np.arange(2 * cycles), np.arange(1.0, cycles)])
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_vector_field),
-        numerics.solver,
-        t0=0.0,
-        t1=float(cycles),
-        dt0=None,
-        y0=jnp.stack([z0 / z_scale, u0, jnp.zeros_like(u0)]),
-        args=d,
-        saveat=diffrax.SaveAt(ts=jnp.asarray(tau), dense=True),
-        stepsize_controller=diffrax.ClipStepSizeController(pid, step_ts=np.sort(kinks)),
-        max_steps=numerics.max_steps,
-        adjoint=numerics.adjoint,
-        throw=False,
+
+    def settle(carry, _):
+        y, ok, steps, accepted = carry
+        sol = _cycle(numerics, d, y, rtol, atol, diffrax.SaveAt(t1=True))
+        good = sol.result == diffrax.RESULTS.successful
+        return (
+            sol.ys[-1],
+            ok & good,
+            steps + sol.stats["num_steps"],
+            accepted + sol.stats["num_accepted_steps"],
+        ), None
+
+    zero = jnp.asarray(0, dtype=jnp.int32)
+    y0 = jnp.stack([z0 / z_scale, u0, jnp.zeros_like(u0)])
+    (y, ok, steps, accepted), _ = jax.lax.scan(
+        settle, (y0, jnp.asarray(True), zero, zero), None, length=cycles - 1
     )
-    x, dx_dtau = _stroke(M, tau)
+    s = np.linspace(0.0, 1.0, numerics.n_save + 1)
+    sol = _cycle(numerics, d, y, rtol, atol, diffrax.SaveAt(ts=jnp.asarray(s), dense=True))
+    tau = s + (cycles - 1.0)
+    x, dx_dtau = _stroke(M, s)
     xdot = dx_dtau * f
     z = sol.ys[:, 0] * z_scale
     u = sol.ys[:, 1]
     fgrid = force(mr, xdot, z, u)
-    # Both ends of the last cycle are step ends (step_ts), so the difference of the energy
-    # state is as accurate as the solve.
+    # Both ends of the last cycle are step ends, so the difference of the energy state is
+    # as accurate as the solve.
     energy = (sol.ys[-1, 2] - sol.ys[0, 2]) * e_scale
-    peak = _refine_peak(sol, d, jnp.asarray(tau), fgrid)
-    solved = sol.result == diffrax.RESULTS.successful
+    peak = _refine_peak(sol, d, jnp.asarray(s), fgrid)
+    solved = ok & (sol.result == diffrax.RESULTS.successful)
     peak = jnp.where(solved, peak, jnp.nan)
     energy = jnp.where(solved, energy, jnp.nan)
     ok = solved & jnp.isfinite(peak) & jnp.isfinite(energy)
@@ -263,82 +293,11 @@ def _loop_core(mr, M, f, v, z0, u0, rtol, atol, numerics: _Numerics) -> DamperLo
         amplitude_m=M,
         frequency_hz=f,
         voltage_v=v,
-        solver_steps=sol.stats["num_steps"],
-        accepted_steps=sol.stats["num_accepted_steps"],
+        solver_steps=steps + sol.stats["num_steps"],
+        accepted_steps=accepted + sol.stats["num_accepted_steps"],
         status=status,
         cycles=cycles,
     )
-
-
-def _check_mr(mr) -> None:
-    if not isinstance(mr, MRDamper):
-        raise ValueError(f"mr must be an MRDamper, got {type(mr).__name__}")
-    for field in dataclasses.fields(mr):
-        rule, value = rule_of(field), getattr(mr, field.name)
-        if rule is not None and is_host_value(value):
-            # one damper per loop (vmap for a batch): every leaf a finite scalar in range
-            rule.check(f"mr.{field.name}", value, unit_of(field))
-
-
-def _default_max_steps(mr: MRDamper, amplitude, cycles: int, rtol) -> int:
-    """A step bound from the stability-limited count (2.3 M A/z_u per cycle, plus the
-    steps near the reversals), with a margin of 4; a power of two and at least 2^16, so
-    that strokes up to a few cm share one compiled program."""
-    if all(is_host_value(x) for x in (mr.A, mr.gamma, mr.beta, mr.n, amplitude)):
-        with jax.ensure_compile_time_eval():  # host numbers, also inside a user's jit
-            z_u = float(saturation_z(mr))
-        ratio = float(mr.A) * float(amplitude) / z_u
-    else:
-        ratio = 1000.0  # JAX arrays: room for about 4 cm of the paper's damper
-    tight = max(1.0, -math.log10(float(rtol) if is_host_value(rtol) else 1e-10) - 5)
-    per_cycle = 3.0 * ratio + 40.0 * tight
-    return min(1 << 26, 1 << max(16, math.ceil(math.log2(4.0 * cycles * per_cycle))))
-
-
-def check_damper_loop_inputs(
-    mr: MRDamper,
-    amplitude,
-    frequency,
-    voltage,
-    cycles: int = 4,
-    *,
-    z0=0.0,
-    u0=None,
-    rtol=1e-10,
-    atol=1e-10,
-    n_save: int = 1024,
-    max_steps: int | None = None,
-) -> tuple[int, int, int]:
-    """Check the inputs of :func:`damper_loop` on the host: ValueError naming the argument
-    (ranges in :func:`damper_loop`). Values given as Python or NumPy numbers are checked;
-    JAX arrays are not read back. Returns (cycles, n_save, max_steps), the step bound
-    defaulted."""
-    require_x64()
-    _check_mr(mr)
-    for name, value, rule, unit in (
-        ("amplitude", amplitude, Real(gt=0), "m"),
-        ("frequency", frequency, Real(gt=0), "Hz"),
-        ("z0", z0, Real(), "m"),
-        ("u0", u0, Real(ge=0), "V"),
-        ("rtol", rtol, _TOLERANCE, ""),
-        ("atol", atol, _TOLERANCE, ""),
-    ):
-        if is_host_value(value):
-            rule.check(name, value, unit)
-    if is_host_value(voltage):
-        if is_host_value(mr.v_max):
-            v_max = float(mr.v_max)
-            try:
-                Real(ge=0, le=v_max).check("voltage", voltage, "V")
-            except ValueError as e:
-                raise ValueError(f"{e}; {v_max!r} V is dampers.v_max") from None
-        else:
-            Real(ge=0).check("voltage", voltage, "V")
-    cycles = _CYCLES.check("cycles", cycles)
-    n_save = _N_SAVE.check("n_save", n_save)
-    if max_steps is None:
-        max_steps = _default_max_steps(mr, amplitude, cycles, rtol)
-    return cycles, n_save, _MAX_STEPS.check("max_steps", max_steps)
 
 
 def damper_loop(
@@ -369,7 +328,8 @@ def damper_loop(
     [1, 100000]; rtol and atol in (0, 1); the leaves of ``mr`` finite scalars within their
     rules (one damper per call: vmap for a batch).
 
-    ``max_steps`` defaults to a bound from the stiffness estimate (module docstring). With
+    ``max_steps`` (solver steps per cycle) defaults to a bound from the stiffness estimate
+    (module docstring). With
     ``throw`` (the default) a failed solve raises at run time (``equinox.EquinoxRuntimeError``
     with the message of ``Status.SOLVER_FAILED``; under jit, grad and vmap too); with
     ``throw=False`` it is reported in ``status`` (``ok``) with NaN peak and energy, so that

@@ -26,22 +26,59 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Bool, Float, Int
 
 from ..control.loop import ClosedLoop
 from ..status import Status
 
 __all__ = [
     "DIVERGED_ENERGY_RATIO",
+    "REST_RESOLUTION",
+    "EnergyTrace",
     "History",
+    "at_rest",
+    "decaying",
     "energy_growth_rate",
     "growth_rate",
     "replace_controller",
     "run",
+    "run_energy",
 ]
 
 DIVERGED_ENERGY_RATIO = 1e2
 """Energy growth (over the initial energy) at which a run is called diverged and stopped."""
+
+REST_RESOLUTION = 1e-12
+"""A run whose structural energy varies over its last half by less than this fraction of
+that energy has come to rest (a wing held by the dampers' hysteretic force, or one whose
+motion has decayed below round-off): its growth rate is then round-off (+-1e-33 was seen),
+and the run is decaying whatever its sign. Round-off in the energy is about 1e-16 of it;
+any motion a tolerance of 1e-8 resolves varies it by far more than 1e-12."""
+
+
+def _status(failed_segment, diverged_segment) -> Int[Array, ""]:
+    return jnp.where(
+        failed_segment > 0,
+        Status.SOLVER_FAILED,
+        jnp.where(diverged_segment > 0, Status.DIVERGED, Status.FOUND),
+    )
+
+
+class EnergyTrace(eqx.Module):
+    """What a run's verdict needs and no more: the structural energy on the saved grid and
+    how the run ended (the fields of the same name of :class:`History`). A grid of runs
+    keeps these instead of the states, n_states times less memory."""
+
+    t: Float[Array, " n_save"]
+    energy: Float[Array, " n_save"]
+    steps: Int[Array, ""]
+    failed_segment: Int[Array, ""]
+    diverged_segment: Int[Array, ""]
+
+    @property
+    def status(self) -> Int[Array, ""]:
+        """As :attr:`History.status`."""
+        return _status(self.failed_segment, self.diverged_segment)
 
 
 class History(eqx.Module):
@@ -79,11 +116,7 @@ class History(eqx.Module):
     def status(self) -> Int[Array, ""]:
         """:class:`~harwing_jax.status.Status` of the run: SOLVER_FAILED, DIVERGED (stopped,
         an answer: the run is unstable) or FOUND (ran to the end)."""
-        return jnp.where(
-            self.failed_segment > 0,
-            Status.SOLVER_FAILED,
-            jnp.where(self.diverged_segment > 0, Status.DIVERGED, Status.FOUND),
-        )
+        return _status(self.failed_segment, self.diverged_segment)
 
 
 def _vector_field(t, y, args):
@@ -112,13 +145,46 @@ def run(
     ``loop``'s controller should be fixed at this speed (``controller.at_speed``) so that no
     Riccati equation is solved inside the right-hand side; :func:`replace_controller` does
     that. Pure and traceable: it vmaps over speeds and differentiates. Settings (duration,
-    rates, tolerances, ``max_steps``) are static.
+    rates, tolerances, ``max_steps``: solver steps per sample period) are static.
 
     The integrator is diffrax's: ``solver`` (default Tsit5), ``stepsize_controller``
     (default a PID controller at ``rtol``/``atol``; one given here replaces both) and
     ``adjoint`` (default recursive checkpointing; ``diffrax.ForwardMode()`` for forward-mode
     gradients, ``diffrax.RecursiveCheckpointAdjoint(checkpoints=n)`` to bound memory).
     """
+    t, ys, energy, steps, fail_at, diverged_at = _march(
+        loop, speed, x0, True, duration, sample_rate, rtol, atol, max_steps,
+        solver, stepsize_controller, adjoint,
+    )  # fmt: skip
+    return _history(loop, speed, t, ys, energy, steps, fail_at, diverged_at)
+
+
+def run_energy(loop: ClosedLoop, speed, x0, **settings) -> EnergyTrace:
+    """:func:`run` (the same arguments and the same arithmetic) keeping only the energy
+    and the outcome: for grids of runs, whose states nobody reads."""
+    t, _, energy, steps, fail_at, diverged_at = _march(
+        loop,
+        speed,
+        x0,
+        False,
+        settings.pop("duration"),
+        settings.pop("sample_rate"),
+        settings.pop("rtol"),
+        settings.pop("atol"),
+        settings.pop("max_steps", 4096),
+        settings.pop("solver", None),
+        settings.pop("stepsize_controller", None),
+        settings.pop("adjoint", None),
+    )
+    if settings:
+        raise TypeError(f"run_energy: unexpected settings {sorted(settings)}")
+    return EnergyTrace(t, energy, steps, fail_at, diverged_at)
+
+
+def _march(
+    loop, speed, x0, keep_states, duration, sample_rate, rtol, atol, max_steps,
+    solver, stepsize_controller, adjoint,
+):  # fmt: skip
     n_seg = int(round(duration * sample_rate))
     dt = duration / n_seg
     A = loop.plant.state_matrix(speed)
@@ -173,26 +239,30 @@ def run(
         failed = failed | ~finite
         fail_at = jnp.where((fail_at == 0) & failed, 1 + k, fail_at).astype(jnp.int32)
         y1 = jax.tree_util.tree_map(lambda a, b: jnp.where(failed, a, b), y, y1)
+        e1 = energy_of(y1)
         diverged_at = jnp.where(
-            (diverged_at == 0) & (energy_of(y1) > ceiling) & ~failed, 1 + k, diverged_at
+            (diverged_at == 0) & (e1 > ceiling) & ~failed, 1 + k, diverged_at
         ).astype(jnp.int32)
-        return (y1, fail_at, diverged_at, steps + n), y1
+        # The energy is saved from inside the loop, so that a run that keeps no states
+        # (run_energy) keeps n_states times less.
+        return (y1, fail_at, diverged_at, steps + n), (y1 if keep_states else None, e1)
 
     zero = jnp.asarray(0, dtype=jnp.int32)
-    (_, fail_at, diverged_at, steps), ys = jax.lax.scan(
+    (_, fail_at, diverged_at, steps), (ys, energy) = jax.lax.scan(
         segment, (y0, zero, zero, zero), jnp.arange(n_seg)
     )
-    ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
-    return _history(loop, speed, jnp.arange(n_seg + 1) * dt, ys, W, steps, fail_at, diverged_at)
+    energy = jnp.concatenate([energy_of(y0)[None], energy])
+    if keep_states:
+        ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+    return jnp.arange(n_seg + 1) * dt, ys, energy, steps, fail_at, diverged_at
 
 
-def _history(loop: ClosedLoop, speed, t, ys, W, steps, fail_at, diverged_at) -> History:
+def _history(loop: ClosedLoop, speed, t, ys, energy, steps, fail_at, diverged_at) -> History:
     """The saved states ``ys`` with what a report reads from them."""
     commands, moments = jax.vmap(lambda y: loop.moments(speed, y))(ys)
     desired = jax.vmap(lambda y: loop.controller.desired_moment(loop.plant, speed, y[0], y[2]))(ys)
     x = ys[0]
     plant = loop.plant
-    energy = 0.5 * jnp.einsum("ti,ij,tj->t", x, W, x)
     shapes = jnp.concatenate([plant.tip_shapes, plant.tip_aileron[None]], axis=0)
     tip = x[:, plant.q] @ shapes.T
     return History(
@@ -211,11 +281,27 @@ def _history(loop: ClosedLoop, speed, t, ys, W, steps, fail_at, diverged_at) -> 
     )
 
 
-def growth_rate(history: History) -> Float[Array, ""]:
+def growth_rate(history: History | EnergyTrace) -> Float[Array, ""]:
     """:func:`energy_growth_rate` of a run; +inf if it diverged, NaN if it failed."""
     rate = energy_growth_rate(history.t, history.energy)
     rate = jnp.where(history.diverged_segment > 0, jnp.inf, rate)
     return jnp.where(history.failed_segment > 0, jnp.nan, rate)
+
+
+def at_rest(energy: Float[Array, " n"]) -> Bool[Array, ""]:
+    """Whether the energy over the last half varies by at most REST_RESOLUTION of itself
+    (an energy that is exactly zero included)."""
+    tail = energy[energy.shape[0] // 2 :]
+    return jnp.max(tail) - jnp.min(tail) <= REST_RESOLUTION * jnp.max(jnp.abs(tail))
+
+
+def decaying(history: History | EnergyTrace) -> Bool[Array, ""]:
+    """The verdict on a run (docs/conventions.md §8): it ran to the end, and its energy
+    envelope falls (growth rate < 0) or it has come to rest (:func:`at_rest`). A diverged
+    or failed run is not decaying; neither is one whose envelope neither falls nor rests
+    (a limit cycle)."""
+    ran = (history.failed_segment == 0) & (history.diverged_segment == 0)
+    return ran & ((growth_rate(history) < 0) | at_rest(history.energy))
 
 
 def energy_growth_rate(t: Float[Array, " n"], energy: Float[Array, " n"]) -> Float[Array, ""]:

@@ -64,7 +64,7 @@ def cmd_vary(args, cfg) -> dict:
     from ...services.batch import vary
 
     key, values = vary_values(args)
-    rep = vary(cfg, key, values, args.control, gradient=args.gradient)
+    rep = vary(cfg, key, values, args.control, gradient=args.gradient, progress=progress)
     progress(f"{len(values)} values of {key}: {sum(rep.found)} with a flutter point")
     result = {"preset": cfg.name, "key": key, "values": values.tolist(), **rep.to_dict()}
     if args.out:
@@ -107,6 +107,7 @@ def cmd_flutter(args) -> dict:
 
 
 def cmd_sweep(args) -> dict:
+    from ...config.validation import SPEED_LOWEST
     from ...services.api import flutter
     from ...services.sweep import sweep
     from ..plots import save_sweep_figures
@@ -116,7 +117,7 @@ def cmd_sweep(args) -> dict:
     speeds = np.linspace(lo, hi, n)
     sw = sweep(cfg, speeds, args.control, devices=args.devices)
     progress(f"swept {n} speeds in [{lo:g}, {hi:g}] m/s on {args.devices} device(s)")
-    rep = flutter(cfg, args.control, speed_min=max(lo, 1e-6), speed_max=hi)
+    rep = flutter(cfg, args.control, speed_min=max(lo, SPEED_LOWEST), speed_max=hi)
     result = {
         "preset": cfg.name,
         "control": args.control,

@@ -22,8 +22,11 @@ def add_parsers(sub, scheme_names) -> None:
         description="Integrates wing, lag states, MR damper states and estimator from the "
         "critical eigenvector scaled to simulation.initial_aileron_deg at the tip. "
         + GROWTH_HELP
-        + ". A run whose energy exceeds 100 times its initial value is stopped and reported "
-        "as diverged (growth_rate_per_s null). A solver failure exits 3.",
+        + ". verdict: decaying, at rest (decaying: the energy no longer changes, whatever "
+        "the sign of a round-off rate), not decaying, or diverged (a run whose energy "
+        "exceeds 100 times its initial value is stopped; growth_rate_per_s null). At "
+        "simulation.rtol > 1e-6 the run is repeated 100 times tighter and must give the "
+        "same verdict. A solver failure or an unresolved verdict exits 3.",
     )
     add_common(p)
     p.add_argument("--speed", type=float, required=True, help="airspeed U, m/s")
@@ -58,7 +61,8 @@ def flutter_nonlinear(args, cfg) -> dict:
         "flutter_speed_m_s": rep.flutter_speed_m_s,
         "flutter_frequency_hz": None,
         "divergence_speed_m_s": None,
-        "criterion": "growth rate of the structural-energy envelope >= 0 (docs/conventions.md §8)",
+        "criterion": "the lowest speed whose run does not decay: its structural-energy envelope "
+        "does not fall and it has not come to rest (docs/conventions.md §8)",
         "bracket_m_s": rep.bracket_m_s,
         "grid_m_s": rep.grid_m_s,
         "growth_rates_per_s": [None if not np.isfinite(g) else g for g in rep.growth_rates_per_s],
@@ -79,8 +83,10 @@ def cmd_simulate(args) -> dict:
     from ...services.timedomain import simulate
 
     cfg = load(args)
-    rep = simulate(cfg, args.speed, args.control, duration=args.duration)
-    progress(f"{rep.control} at {rep.speed_m_s} m/s: {rep.solver_steps} solver steps")
+    rep = simulate(cfg, args.speed, args.control, duration=args.duration, progress=progress)
+    progress(
+        f"{rep.control} at {rep.speed_m_s} m/s: {rep.verdict}, {rep.solver_steps} solver steps"
+    )
     result = {"preset": cfg.name, **rep.to_dict()}
     if args.out:
         from ..plots_time import save_time_figures
@@ -116,6 +122,7 @@ def cmd_simulate(args) -> dict:
 def cmd_damper_loop(args) -> dict:
     from ...services.prepare import raise_for
     from ...simulate import damper_loop
+    from ...simulate.loop_inputs import check_damper_loop_inputs, steps_per_cycle
     from ..plots import save_damper_loop_figure
 
     cfg = load(args)
@@ -132,6 +139,10 @@ def cmd_damper_loop(args) -> dict:
         raise_for(run.status, where)
         return run
 
+    check_damper_loop_inputs(cfg.mr, args.amplitude, args.frequency, args.voltage, args.cycles)
+    steps = args.cycles * steps_per_cycle(cfg.mr, args.amplitude, 1e-10)
+    if steps > 1e6:  # about 3 microseconds a step on one core
+        progress(f"damper-loop: {args.cycles} cycles, about {steps:.2g} solver steps")
     run = loop(args.voltage)
     result = {"preset": cfg.name, **run.to_dict()}
     if args.out:
