@@ -52,7 +52,7 @@ LEVER_ARM = 0.2
 hinge moment in N m) the 0 V Bouc-Wen friction (alpha_a z_u r_D = 3.87 N m) alone holds the
 aileron at the paper's 10 degree initial deflection (at 16 m/s its rate over the last half of
 the run stays below 1e-5 rad/s): clipped-optimal and Vmax then decay at every speed up to
-31 m/s, so the 'growth >= 0' criterion measures friction locking. At 0.2 m (0.77
+31 m/s, so the 'does not decay' criterion measures friction locking. At 0.2 m (0.77
 N m at 0 V) the 0 V damper no longer holds the 10 degree aileron (mr-off flutters at 14.97
 m/s) and every MR scheme has a flutter speed to compare; the README's sensitivity table gives
 0.05 to 1 m."""

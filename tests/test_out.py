@@ -447,10 +447,55 @@ def test_sigterm_leaves_out_as_it_was(tmp_path):
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    # 143 from main; the process may still die afterwards (SIGSEGV) in JAX's own teardown
-    # at exit after an interrupted computation, as it does after Ctrl-C: not asserted here.
-    assert proc.returncode != 0, stderr
+    # 143, and at once: the console entry ends a stopped command with os._exit, skipping
+    # the teardown that waited for (or crashed in) a computation already dispatched.
+    assert proc.returncode == 143, stderr
     assert "harwing damper-loop: terminated (SIGTERM)" in stderr.splitlines(), stderr
     assert stdout == ""
     assert snapshot(out) == before
     assert entries(tmp_path) == around
+
+
+_BLOCKED_COMMAND = r"""
+import pathlib, sys
+import jax, jax.numpy as jnp
+from harwing_jax.edges.cli import app, entry
+
+def blocked(args):  # a command stuck in one long compiled call, --out half written
+    (pathlib.Path(args.out) / "partial.txt").write_text("x")
+    loop = jax.jit(lambda x: jax.lax.fori_loop(0, 10**10, lambda i, x: jnp.sin(x) + 1e-9, x))
+    print("ready", file=sys.stderr, flush=True)
+    loop(jnp.asarray(1.0)).block_until_ready()
+
+app.COMMANDS["damper-loop"] = blocked
+sys.argv = ["harwing", "damper-loop", "--amplitude", "0.01", "--frequency", "2",
+            "--voltage", "1", "--out", sys.argv[1]]
+entry()
+"""
+
+
+def test_sigterm_inside_a_compiled_call_ends_the_command_promptly(tmp_path):
+    """Python's handler cannot run while the main thread is inside one XLA call; the CLI's
+    watcher thread removes the staging folder and ends the process after GRACE_S."""
+    from harwing_jax.edges.cli.app import GRACE_S
+
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _BLOCKED_COMMAND, str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stderr.readline().strip() == "ready"
+        time.sleep(0.5)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=60)
+        waited = time.monotonic() - sent
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, stderr
+    assert "harwing damper-loop: terminated (SIGTERM)" in stderr
+    assert waited < GRACE_S + 10, waited
+    assert sorted(os.listdir(tmp_path)) == []  # no staging folder, no out

@@ -146,12 +146,12 @@ def test_a_run_too_large_for_the_memory_limit_is_refused_naming_the_duration(mon
 
 def test_a_semi_active_search_keeps_only_energies():
     """64 damper stations and a 2000 s run: 6.1 GB before issue 13 (every state of 12
-    runs); the estimate is now 12 x 2e6 samples x one float, twice."""
+    runs); the estimate is now 12 x 2e6 samples x one float, three times."""
     cfg = presets.hu_zhou_2007()
     options = timedomain._options(cfg, duration=2000.0)
     scheme = scheme_named("clipped")
     need = timedomain._check_run_memory(cfg, scheme, options, 12, states=False)
-    assert need == 2 * 8 * 2_000_001 * 12
+    assert need == 3 * 8 * 2_000_001 * 12
 
 
 def test_memory_sizes_are_never_printed_as_zero():

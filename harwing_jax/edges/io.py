@@ -12,6 +12,7 @@ import signal
 import stat
 import tempfile
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,7 @@ __all__ = [
     "MARKER",
     "OUT_RULE",
     "Staged",
+    "abandon_staged",
     "check_out",
     "jsonable",
     "write_atomic",
@@ -318,7 +320,19 @@ class Staged:
                 raise self._named(e) from e
             raise
         signals.holding = False
+        _OPEN.add(self)
         return self.tmp
+
+    def abandon(self) -> None:
+        """Remove the staging folder now, from another thread, for a process about to end
+        at once (:func:`abandon_staged`); a swap in progress is let finish first."""
+        for _ in range(500):  # a swap is a few renames: wait for it, 5 s at most
+            if not self._signals.holding:
+                break
+            time.sleep(0.01)
+        if self.tmp is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+        self._remove_created()
 
     def _remove_created(self) -> None:
         for folder in reversed(self._created):
@@ -346,6 +360,7 @@ class Staged:
                 shutil.rmtree(self.tmp, ignore_errors=True)
                 self._remove_created()
         finally:
+            _OPEN.discard(self)
             signals.holding = False
             signals.restore(raised)
         if kind is None and signals.stopped:  # its handler, called again, did not raise
@@ -395,3 +410,15 @@ class Staged:
             except OSError as e:
                 note = f"; written, but the previous contents are left in {old}"
                 raise self._named(e, self.out, note) from e
+
+
+_OPEN: set[Staged] = set()
+"""The :class:`Staged` folders of this process that have not been swapped in or removed."""
+
+
+def abandon_staged() -> None:
+    """Remove every open staging folder (and any parent created for it), leaving each
+    ``--out`` as it was: for a process about to end without unwinding (the CLI's signal
+    watcher, when the main thread is inside a compiled computation)."""
+    for staged in list(_OPEN):
+        staged.abandon()

@@ -204,7 +204,7 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
             "Clipped-optimal MR flutter speed (m/s)",
             PAPER["clipped_flutter_speed_m_s"],
             semi["clipped"].flutter_speed_m_s,
-            f"growth >= 0 of {cfg.simulation.duration:g} s runs from 10 deg, "
+            f"lowest non-decaying {cfg.simulation.duration:g} s run from 10 deg, "
             f"r_D = {float(cfg.dampers.lever_arm):g} m"
             f"{gain(semi['clipped'].flutter_speed_m_s)}; MR at 0 V: "
             f"{_fmt(semi['mr-off'].flutter_speed_m_s)}, at Vmax: "

@@ -82,9 +82,11 @@ def check_memory(
 
 def run_memory(n_save: int, floats_per_sample: int, members: int = 1) -> int:
     """Bytes of ``members`` time-domain runs side by side that keep ``floats_per_sample``
-    floats at each of ``n_save`` saved instants: the saved arrays, twice (XLA's stacked
-    scan output and the copy handed back)."""
-    return 2 * 8 * int(n_save) * int(floats_per_sample) * max(int(members), 1)
+    floats at each of ``n_save`` saved instants: the saved arrays three times (the scan's
+    stacked output, its concatenation with the initial state, and the copy handed back to
+    the host). A 2000 s run with 64 dampers is estimated at 10.2 GiB; its
+    process was measured at 8.3 GB resident (issue 13)."""
+    return 3 * 8 * int(n_save) * int(floats_per_sample) * max(int(members), 1)
 
 
 def sweep_chunk(n_states: int) -> int:

@@ -1,7 +1,5 @@
 """``python -m harwing_jax.edges.cli``: the ``harwing`` command."""
 
-import sys
+from .app import entry
 
-from .app import main
-
-sys.exit(main())
+entry()

@@ -20,9 +20,9 @@ import threading
 import time
 
 from . import analyses, jobs, runs
-from .common import EXPECTED_ERRORS, Parser, exit_code, progress, with_flags
+from .common import EXIT_INTERRUPTED, EXPECTED_ERRORS, Parser, exit_code, progress, with_flags
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "build_parser", "entry", "main"]
 
 EXIT_TERMINATED = 128 + signal.SIGTERM  # 143, as a shell reports a process ended by SIGTERM
 
@@ -90,6 +90,64 @@ def _message(error: BaseException, args) -> str:
     return f"numerical failure: {error}"
 
 
+GRACE_S = 2.0
+"""Seconds a signal's Python handler is given to unwind the command before the watcher
+ends the process itself (:func:`_watch_signals`)."""
+
+
+def _watch_signals(command: str):
+    """Make SIGINT and SIGTERM end the command promptly even inside a compiled computation.
+
+    Python runs signal handlers in the main thread between bytecodes, so while that thread
+    is inside one XLA call (a semi-active grid of long runs: minutes to hours) the handler,
+    and with it the unwinding that leaves ``--out`` as it was, waits for the call to
+    return. CPython's C-level handler still writes the signal's number to the wakeup fd at
+    once: a daemon thread reads it, gives the handler GRACE_S to unwind the command (the
+    usual path), and otherwise removes the staging folders itself (``--out`` untouched)
+    and ends the process with 128 + the signal's number. Returns the function that stops
+    watching."""
+    import os
+    import socket
+
+    from ..io import abandon_staged
+
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    previous_fd = signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    done = threading.Event()
+    stopping = {signal.SIGINT: "interrupted (SIGINT)", signal.SIGTERM: "terminated (SIGTERM)"}
+
+    def watch():
+        while True:
+            try:
+                numbers = reader.recv(64)
+            except OSError:
+                return
+            if not numbers or done.is_set():
+                return
+            for number in numbers:
+                if number in stopping and not done.wait(GRACE_S):
+                    abandon_staged()
+                    os.write(2, f"harwing {command}: {stopping[number]}\n".encode())
+                    os._exit(128 + number)
+
+    watcher = threading.Thread(target=watch, name="harwing-signals", daemon=True)
+    watcher.start()
+
+    def stop() -> None:
+        done.set()
+        signal.set_wakeup_fd(previous_fd)
+        try:  # wake the watcher, which sees `done` and returns, before its socket closes
+            writer.send(b"\0")
+        except OSError:
+            pass
+        watcher.join(timeout=1.0)
+        writer.close()
+        reader.close()
+
+    return stop
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import jax
@@ -107,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
 
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, on_sigterm) if in_main else None
+    stop_watching = _watch_signals(args.command) if in_main else None
     try:
         result = _run(args)
     except EXPECTED_ERRORS as e:
@@ -117,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         return exit_code(e)
     finally:
         if in_main:  # main may run again in this process (the tests call it in-process)
+            stop_watching()
             signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
     if terminated:  # its exception was swallowed (a gc callback): the command ran on
         print(f"harwing {args.command}: terminated (SIGTERM)", file=sys.stderr)
@@ -136,3 +196,19 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def entry() -> None:
+    """The console script: :func:`main`, then the process ends with its code. A command
+    stopped by SIGINT or SIGTERM ends at once (``os._exit`` after flushing), without the
+    interpreter's teardown, which would wait for a computation already dispatched to XLA
+    (measured: 270 s after SIGTERM for a 2000 s semi-active grid) and sometimes crashed
+    in JAX's own exit hooks. ``--out`` has been restored by then."""
+    import os
+
+    code = main()
+    if code in (EXIT_TERMINATED, EXIT_INTERRUPTED):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
