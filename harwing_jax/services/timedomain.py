@@ -306,9 +306,8 @@ class _Runner:
     """speeds -> (growth rates, decaying) of ``cfg`` closed by ``scheme``: the initial
     state and the settings resolved once, so that a bisection pays only for its runs."""
 
-    def __init__(self, cfg: Config, scheme, duration=None, reference: float | None = None):
-        self.cfg, self.scheme = cfg, scheme
-        self.options = _options(cfg, duration)
+    def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None):
+        self.cfg, self.scheme, self.options = cfg, scheme, options
         self.parameters = programs.as_arrays(cfg.parameters)
         self.x0 = initial_state(cfg, reference)
         self.checked = _needs_check(cfg, self.x0)
@@ -341,7 +340,8 @@ def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.nd
     failed, +inf where it diverged. (A run at rest has a round-off rate of either sign:
     :func:`semi_active_flutter` and :func:`simulate` give the verdict.)"""
     speeds = float_vector("speeds", speeds, "m/s")  # before the loop is built
-    return _Runner(cfg, resolve_scheme(cfg, control, linear=False), duration)(speeds)[0]
+    scheme = resolve_scheme(cfg, control, linear=False)
+    return _Runner(cfg, scheme, _options(cfg, duration))(speeds)[0]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -377,7 +377,7 @@ def semi_active_flutter(
     speed_max = 2.5 * ref if speed_max is None else speed_max
     lo, hi = check_speed_range(speed_min, speed_max)
     grid = np.linspace(lo, hi, n_grid)
-    growth = _Runner(cfg, scheme, reference=reference)
+    growth = _Runner(cfg, scheme, options, reference)
     if progress:
         halvings = math.ceil(math.log2((hi - lo) / (n_grid - 1) / BISECTION_TOLERANCE))
         progress(

@@ -58,8 +58,6 @@ def steps_per_cycle(mr: MRDamper, amplitude, rtol) -> float:
 def _default_max_steps(per_cycle: float) -> int:
     """A per-cycle step bound with a margin of 4 on the estimate; a power of two and at
     least 2^14, so that strokes up to a few cm share one compiled program."""
-    if not math.isfinite(per_cycle) or 4.0 * per_cycle > _MAX_STEPS.hi:
-        return _MAX_STEPS.hi + 1  # refused by the bound, naming the amplitude
     return 1 << max(14, math.ceil(math.log2(4.0 * per_cycle)))
 
 
@@ -106,14 +104,15 @@ def check_damper_loop_inputs(
     n_save = _N_SAVE.check("n_save", n_save)
     if max_steps is None:
         per_cycle = steps_per_cycle(mr, amplitude, rtol)
-        max_steps = _default_max_steps(per_cycle)
-        if max_steps > _MAX_STEPS.hi:
+        if not 4.0 * per_cycle <= _MAX_STEPS.hi:  # inf included
             raise ValueError(
                 f"amplitude = {float(amplitude):g} m is invalid for this damper: a cycle "
                 f"would take about {per_cycle:.3g} solver steps (stroke / saturation stroke "
-                f"x 3), more than the bound of {_MAX_STEPS.hi} per cycle; the Bouc-Wen "
+                f"x 3), and with a margin of 4 more than the bound of {_MAX_STEPS.hi} per "
+                "cycle; the Bouc-Wen "
                 "fit holds for strokes of a few cm"
             )
+        max_steps = _default_max_steps(per_cycle)
     max_steps = _MAX_STEPS.check("max_steps", max_steps)
     check_bytes(
         DENSE_BYTES_PER_STEP * max_steps + 8 * 8 * n_save,

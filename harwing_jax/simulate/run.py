@@ -152,38 +152,26 @@ def run(
     ``adjoint`` (default recursive checkpointing; ``diffrax.ForwardMode()`` for forward-mode
     gradients, ``diffrax.RecursiveCheckpointAdjoint(checkpoints=n)`` to bound memory).
     """
+    settings = dict(duration=duration, sample_rate=sample_rate, rtol=rtol, atol=atol)
     t, ys, energy, steps, fail_at, diverged_at = _march(
-        loop, speed, x0, True, duration, sample_rate, rtol, atol, max_steps,
-        solver, stepsize_controller, adjoint,
+        loop, speed, x0, keep_states=True, max_steps=max_steps, solver=solver,
+        stepsize_controller=stepsize_controller, adjoint=adjoint, **settings,
     )  # fmt: skip
     return _history(loop, speed, t, ys, energy, steps, fail_at, diverged_at)
 
 
 def run_energy(loop: ClosedLoop, speed, x0, **settings) -> EnergyTrace:
-    """:func:`run` (the same arguments and the same arithmetic) keeping only the energy
-    and the outcome: for grids of runs, whose states nobody reads."""
+    """:func:`run` (the same keyword settings and the same arithmetic) keeping only the
+    energy and the outcome: for grids of runs, whose states nobody reads."""
     t, _, energy, steps, fail_at, diverged_at = _march(
-        loop,
-        speed,
-        x0,
-        False,
-        settings.pop("duration"),
-        settings.pop("sample_rate"),
-        settings.pop("rtol"),
-        settings.pop("atol"),
-        settings.pop("max_steps", 4096),
-        settings.pop("solver", None),
-        settings.pop("stepsize_controller", None),
-        settings.pop("adjoint", None),
+        loop, speed, x0, keep_states=False, **settings
     )
-    if settings:
-        raise TypeError(f"run_energy: unexpected settings {sorted(settings)}")
     return EnergyTrace(t, energy, steps, fail_at, diverged_at)
 
 
 def _march(
-    loop, speed, x0, keep_states, duration, sample_rate, rtol, atol, max_steps,
-    solver, stepsize_controller, adjoint,
+    loop, speed, x0, *, keep_states: bool, duration: float, sample_rate: float, rtol: float,
+    atol: float, max_steps: int = 4096, solver=None, stepsize_controller=None, adjoint=None,
 ):  # fmt: skip
     n_seg = int(round(duration * sample_rate))
     dt = duration / n_seg
