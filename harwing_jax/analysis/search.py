@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Complex, Float, Int, PyTree
 
-from .brackets import CROSSING, HUMP, NONE, REFINE_TOL, Candidates, hermite, tangents_agree
+from .brackets import CROSSING, HUMP, NONE, REFINE_TOL, Candidates
 from .criteria import RESOLUTION_FACTOR
 from .spectrum import probe
 
@@ -124,18 +124,6 @@ def _load(cands: Candidates, c: Int[Array, ""]) -> _Bracket:
     )
 
 
-def _predict(s: _Bracket, u: Float[Array, ""]) -> Complex[Array, ""]:
-    """The branch's eigenvalue at speed u inside the bracket, 1/s."""
-    # Hermite where the end derivatives are sound, else the chord (the bracket only
-    # shrinks, so the chord becomes exact).
-    h = s.b - s.a
-    t = jnp.clip((u - s.a) / h, 0.0, 1.0)
-    ma, mb = h * s.dla, h * s.dlb
-    cubic = hermite(s.la, ma, s.lb, mb, t)
-    chord = s.la + t * (s.lb - s.la)
-    return jnp.where(tangents_agree(s.la, ma, s.lb, mb), cubic, chord)
-
-
 def _newton_step(
     s: _Bracket,
     lam: Complex[Array, ""],
@@ -187,7 +175,11 @@ def _refine_body(system, cands: Candidates, select, max_probes: int, state: _Ref
     s = state.bracket
     p = probe(system, s.u)
     mask = select(p)
-    k = jnp.argmin(jnp.where(mask, jnp.abs(p.eigenvalues - _predict(s, s.u)), jnp.inf))
+    # The largest real part of the selectable eigenvalues, not the branch nearest a
+    # prediction: it is continuous in the speed where two branches veer past each other
+    # (there, tracking by prediction jumps between them and the bracket closes on the jump
+    # instead of the crossing), and its first zero is the crossing by definition.
+    k = jnp.argmax(jnp.where(mask, p.eigenvalues.real, -jnp.inf))
     lam, rate, res = p.eigenvalues[k], p.rates[k], p.resolution[k]
     f = lam.real
     hump = s.stage == HUMP

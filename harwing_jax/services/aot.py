@@ -35,14 +35,21 @@ def _version(name: str) -> str:
         return "unknown"
 
 
+def _sources() -> list[Path]:
+    """Every source file of the package, which any exported program may have traced."""
+    package = Path(__file__).resolve().parents[1]
+    return sorted(package.rglob("*.py"))
+
+
 @functools.cache
 def _source_digest() -> str:
     # An editable checkout keeps its version number while its code changes, so the key
-    # hashes the package's own sources: an edited file can never reuse a stale program.
+    # hashes the package's own sources (all of them: a program traces the analysis and
+    # model code too): an edited file can never reuse a stale program.
     digest = hashlib.sha256()
-    package = Path(__file__).resolve().parent
-    for path in sorted(package.rglob("*.py")):
-        digest.update(str(path.relative_to(package)).encode())
+    root = Path(__file__).resolve().parents[1]
+    for path in _sources():
+        digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()
 
