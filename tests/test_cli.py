@@ -71,10 +71,16 @@ def sweep_run(tmp_path_factory):
 def reproduce_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     # 1 s runs keep the time-domain stages (semi-active bisections, Figs. 4 and 6-10) short;
-    # the numbers of the full 8 s runs are the README's, not this test's.
-    return out, harwing_ok(
-        "reproduce", "--set", "simulation.duration=1", "--out", str(out), "--json"
-    )
+    # the numbers of the full 8 s runs are the README's, not this test's. The optimised-
+    # design stage is tested in tests/test_design.py, where its compiled programs are
+    # already warm; here it is left out to keep the suite within its time.
+    from harwing_jax.edges import reproduce
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(reproduce, "_stage_design", lambda cfg, out, progress: ({}, [], ""))
+        return out, harwing_ok(
+            "reproduce", "--set", "simulation.duration=1", "--out", str(out), "--json"
+        )
 
 
 # --------------------------------------------------------------------------- flutter

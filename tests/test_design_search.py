@@ -37,7 +37,7 @@ def batch_point(soft):
             )
             return programs.flutter_point(p, scheme, search)
 
-        return jax.vmap(one)(positions, sizes)
+        return jax.lax.map(lambda yc: one(*yc), (positions, sizes))
 
     return run
 

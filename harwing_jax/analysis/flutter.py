@@ -35,7 +35,8 @@ from .spectrum import noise, probe, probes
 __all__ = ["CriticalPoint", "critical_point"]
 
 
-def _no_grad(tree: PyTree) -> PyTree:
+def no_grad(tree: PyTree) -> PyTree:
+    """``tree`` with every float array cut from differentiation (the search's inputs)."""
     return jtu.tree_map(lambda x: jax.lax.stop_gradient(x) if eqx.is_inexact_array(x) else x, tree)
 
 
@@ -70,6 +71,12 @@ def _implicit_jvp(primals, tangents):
     dlam_p = rayleigh(eqx.filter_jvp(lambda s: s.state_matrix(speed), (system,), (t_system,))[1])
     dU = -dlam_p.real / dlam_U.real
     return (speed, lam.imag), (dU, dlam_p.imag + dlam_U.imag * dU)
+
+
+def implicit_crossing(system: PyTree, speed: Float[Array, ""], lam) -> tuple[Array, Array]:
+    """(flutter speed m/s, frequency rad/s) of a crossing found at ``speed`` with eigenvalue
+    ``lam`` by any search, differentiable in ``system`` by the implicit function theorem."""
+    return _implicit(system, jax.lax.stop_gradient(speed), jax.lax.stop_gradient(lam))
 
 
 class CriticalPoint(eqx.Module):
@@ -169,7 +176,7 @@ def critical_point(
     """
     lo = jnp.asarray(speed_min, float)
     hi = jnp.asarray(speed_max, float)
-    frozen = _no_grad(system)
+    frozen = no_grad(system)
     grid = probes(frozen, geometric(lo, hi, n_speeds))
     finite = jnp.all(jax.vmap(lambda p: p.finite)(grid))
     at_lo = jax.tree.map(lambda x: x[0], grid)

@@ -1,10 +1,13 @@
 """Refining the first crossing of a critical-speed search (the intervals come from
 :mod:`.brackets`).
 
-Safeguarded Newton on the real part of the tracked branch, with the probe's derivative,
-inside the bracket (bisection when a step leaves it), to 1e-12 relative. A hump costs one
-probe at the interpolant's peak: if the branch is resolvably unstable there the bracket is
-split, else the interval is passed.
+Safeguarded Newton on the largest real part of the oscillatory eigenvalues, with the
+probe's derivative of that eigenvalue, inside the bracket (regula falsi or bisection when a
+step leaves it), to 1e-12 relative. Not on one branch tracked by prediction: where two
+branches veer past each other next to the crossing (a soft, flexible aileron) the
+prediction picks the wrong one, whereas the largest real part is continuous and its first
+zero is the crossing by definition. A hump costs one probe at the interpolant's peak: if a
+branch is resolvably unstable there the bracket is split, else the interval is passed.
 
 Every iteration of the refinement loop is one probe, whatever it is doing (probing a hump,
 taking a Newton step, moving to the next interval), so that the loop vmaps over a batch of

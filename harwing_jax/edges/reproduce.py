@@ -249,6 +249,57 @@ def _stage_time_figures(cfg: Config, out: pathlib.Path):
     return figs
 
 
+DESIGN_WING = {"n_aileron": 3, "aileron_stiffness": 14.0}
+"""The soft, flexible aileron on which damper positions matter (README, "Damper design"):
+with the paper's single aileron shape every station sees the same motion."""
+
+
+def _stage_design(cfg: Config, out: pathlib.Path, progress):
+    """The optimised passive design against the paper's layout, same total size."""
+    from ..services.design import optimize
+    from ..services.design_map import objective_map
+    from .plots_design import save_design_figures
+
+    if cfg.dampers.n_dampers != 2:
+        return {"skipped": "the optimised-design section needs two dampers"}, [], ""
+    soft = dataclasses.replace(
+        cfg,
+        model=dataclasses.replace(cfg.model, n_aileron=DESIGN_WING["n_aileron"]),
+        wing=dataclasses.replace(cfg.wing, aileron_stiffness=DESIGN_WING["aileron_stiffness"]),
+    )
+    rep = optimize(soft, progress=progress)
+    result = rep.to_dict()
+    grid = objective_map(soft, rep)
+    figs = save_design_figures(
+        out / "design", result, rep.history, float(soft.wing.semispan), grid
+    )
+    a, b = rep.initial, rep.optimized
+
+    def cells(d):
+        y = ", ".join(f"{v:.3f}" for v in d.damper_positions_m)
+        c = ", ".join(f"{v:.3f}" for v in d.viscous_size)
+        return f"{y} | {c} | {_fmt(d.flutter_speed_m_s, 6)}"
+
+    text = "\n".join(
+        [
+            "## Optimised design",
+            "",
+            f"Passive viscous dampers on the soft, flexible aileron (`model.n_aileron = "
+            f"{DESIGN_WING['n_aileron']}`, `wing.aileron_stiffness = "
+            f"{DESIGN_WING['aileron_stiffness']}` N m^2), flutter speed maximised over "
+            f"positions and sizes with the paper layout's total size ({rep.budget:.4f} "
+            f"N m s/rad) as budget; {len(rep.starts)} starts, {rep.steps} steps in all.",
+            "",
+            "| design | positions (m) | sizes (N m s/rad) | flutter speed (m/s) |",
+            "|---|---|---|---|",
+            f"| paper layout (l/3, l; Eq. 26) | {cells(a)} |",
+            f"| optimised | {cells(b)} |",
+            "",
+        ]
+    )
+    return result, figs, text
+
+
 def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path):
     """Fig. 3 (real parts, root locus, V-g, V-f) for the configuration and the literal wing."""
     from .plots import save_sweep_figures
@@ -307,6 +358,10 @@ def reproduce(
     figs, arrays = _stage_figures(cfg, literal, reports, out)
     progress("time histories for Figs. 4 and 6-10")
     figs += _stage_time_figures(cfg, out)
+    progress("optimised damper design (soft flexible aileron)")
+    design, design_figs, design_text = _stage_design(cfg, out, progress)
+    results["design"] = design
+    figs += design_figs
     cal = results["calibration"]
     report = [
         "# harwing reproduce",
@@ -319,6 +374,7 @@ def reproduce(
         f"({cal['newton_steps']} Newton step(s) from {cal['initial_factor']:.10g}); "
         f"F / ((2 pi)^2 m) = {cal['factor_over_4pi2_mass']:.5f}.",
         "",
+        design_text,
         "Figures: " + ", ".join(str(p.relative_to(out)) for p in figs),
         "",
     ]

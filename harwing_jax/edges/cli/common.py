@@ -49,7 +49,7 @@ FLAGS = {
     "flutter.speed_min": "--speed-min",
     "flutter.speed_max": "--speed-max",
     "devices": "--devices",
-    "target_speed": "--target-flutter-speed",
+    "target_speed": ("--target-flutter-speed", "--target-speed"),
     "amplitude": "--amplitude",
     "frequency": "--frequency",
     "voltage": "--voltage",
@@ -60,9 +60,16 @@ FLAGS = {
     "simulation.duration": "--duration",
     "sets": "--set",
     "out": "--out",
+    "objective": "--objective",
+    "variables": "--variables",
+    "budget": "--budget",
+    "starts": "--starts",
+    "steps": "--steps",
+    "method": "--method",
 }
 """A dotted key is named wherever it appears; an argument name (no dot: ``speed``, ``out``)
-only where a message starts with it, since the same word also occurs in prose."""
+only where a message starts with it, since the same word also occurs in prose. Where two
+commands set one name by different flags, the flag of the command that ran is named."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -157,13 +164,15 @@ def write(out, cfg, result, **arrays) -> None:
 
 def with_flags(message: str, args) -> str:
     """Name the flag beside each key that the user set through one."""
-    for key, flag in FLAGS.items():
-        dest = flag.lstrip("-").replace("-", "_")
-        if getattr(args, dest, None) is None and dest != "devices":
-            continue
-        k = re.escape(key)
-        pattern = rf"(?<![\w.-]){k}(?![\w])" if "." in key else rf"^{k}(?=[:=\[ ])"
-        message = re.sub(pattern, f"{key} ({flag})", message)
+    for key, flags in FLAGS.items():
+        for flag in (flags,) if isinstance(flags, str) else flags:
+            dest = flag.lstrip("-").replace("-", "_")
+            if getattr(args, dest, None) is None and dest != "devices":
+                continue
+            k = re.escape(key)
+            pattern = rf"(?<![\w.-]){k}(?![\w])" if "." in key else rf"^{k}(?=[:=\[ ])"
+            message = re.sub(pattern, f"{key} ({flag})", message)
+            break
     return message
 
 

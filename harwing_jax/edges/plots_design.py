@@ -1,0 +1,129 @@
+"""Figures of a damper design optimisation: the history per start, the layout on the span,
+and for two dampers the objective over (y1, y2) with the optimiser's paths.
+
+Plain arrays in, :class:`matplotlib.figure.Figure` out (no pyplot state), as in
+:mod:`.plots`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .io import write_figure
+
+__all__ = ["history_figure", "layout_figure", "map_figure", "save_design_figures"]
+
+
+def history_figure(objective: np.ndarray, gradient_norm: np.ndarray, *, name: str, unit: str):
+    """objective, gradient_norm: (starts, steps + 1), NaN after a start stopped."""
+    fig = Figure(figsize=(6.4, 5.2))
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for j in range(objective.shape[0]):
+        label = "configured design" if j == 0 else f"start {j}"
+        top.plot(objective[j], lw=1.4 if j == 0 else 0.9, label=label)
+        bottom.semilogy(np.abs(gradient_norm[j]), lw=1.4 if j == 0 else 0.9)
+    top.set_ylabel(f"{name}" + (f" ({unit})" if unit else ""))
+    top.legend(fontsize=7, ncol=2)
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("projected gradient norm")
+    bottom.set_xlabel("step")
+    bottom.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def layout_figure(semispan: float, initial: dict, optimized: dict, *, title: str = ""):
+    """The damper stations on the span, marker area proportional to the viscous size."""
+    fig = Figure(figsize=(6.4, 2.6))
+    ax = fig.subplots()
+    ax.axhline(0, color="0.5", lw=6, alpha=0.25, solid_capstyle="butt")
+    biggest = max(max(initial["viscous_size"] or [1.0]), max(optimized["viscous_size"] or [1.0]))
+    for row, design, colour, label in (
+        (0.5, initial, "tab:gray", "configured"),
+        (-0.5, optimized, "tab:red", "optimised"),
+    ):
+        y = np.asarray(design["damper_positions_m"])
+        c = np.asarray(design["viscous_size"])
+        ax.scatter(y, np.full_like(y, row), s=20 + 400 * c / biggest, color=colour, alpha=0.7)
+        for yy, cc in zip(y, c):
+            ax.annotate(
+                f"{cc:.2f}",
+                (yy, row),
+                textcoords="offset points",
+                xytext=(0, 9),
+                ha="center",
+                fontsize=7,
+            )
+        speed = design.get("flutter_speed_m_s")
+        tail = f", flutter {speed:.2f} m/s" if speed else ""
+        ax.text(-0.02 * semispan, row, f"{label}{tail}", ha="right", va="center", fontsize=8)
+    ax.set_xlim(-0.55 * semispan, 1.05 * semispan)
+    ax.set_ylim(-1.2, 1.2)
+    ax.set_yticks([])
+    ax.set_xlabel(f"span station y (m); root at 0, tip at {semispan:.3g} m")
+    ax.set_title(title or "damper layout (marker area: viscous size, N m s/rad)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def map_figure(y1, y2, values, paths, *, name: str, unit: str, best=None):
+    """values (n1, n2) over the grid y1 x y2 (NaN where undefined); paths: list of (steps, 2)."""
+    fig = Figure(figsize=(5.6, 4.8))
+    ax = fig.subplots()
+    mesh = ax.pcolormesh(y1, y2, np.asarray(values).T, shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label=name + (f" ({unit})" if unit else ""))
+    for j, p in enumerate(paths):
+        p = np.asarray(p)
+        p = p[np.all(np.isfinite(p), axis=1)]
+        if p.size:
+            ax.plot(p[:, 0], p[:, 1], "-", color="w" if j else "r", lw=0.9)
+            ax.plot(p[0, 0], p[0, 1], "o", color="w" if j else "r", ms=3)
+            ax.plot(p[-1, 0], p[-1, 1], "x", color="w" if j else "r", ms=5)
+    if best is not None:
+        ax.plot(*best, "*", color="gold", ms=12, mec="k")
+    ax.set_xlabel("y1 (m)")
+    ax.set_ylabel("y2 (m)")
+    ax.set_title("objective at the optimised sizes; paths of every start", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def save_design_figures(out, result: dict, history: dict, semispan: float, grid=None):
+    """Write the figures into ``out``; returns their paths."""
+    import pathlib
+
+    out = pathlib.Path(out)
+    paths = [
+        write_figure(
+            out / "optimize_history.png",
+            history_figure(
+                history["objective"],
+                history["gradient_norm"],
+                name=result["objective"],
+                unit=result["objective_unit"],
+            ),
+        ),
+        write_figure(
+            out / "damper_layout.png",
+            layout_figure(semispan, result["initial"], result["optimized"]),
+        ),
+    ]
+    if grid is not None:
+        y1, y2, values, paths_xy = grid
+        best = result["optimized"]["damper_positions_m"]
+        paths.append(
+            write_figure(
+                out / "objective_map.png",
+                map_figure(
+                    y1,
+                    y2,
+                    values,
+                    paths_xy,
+                    name=result["objective"],
+                    unit=result["objective_unit"],
+                    best=best,
+                ),
+            )
+        )
+    return paths
