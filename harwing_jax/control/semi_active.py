@@ -21,17 +21,22 @@ from .voltage_controllers import ClippedOptimal, ConstantVoltage
 __all__ = ["Clipped", "MROff", "MROn"]
 
 
-def _dampers(parameters) -> MRHingeDamper:
+def _dampers(parameters, rate_width: float | None = None) -> MRHingeDamper:
     return MRHingeDamper(
-        mr=parameters.mr, lever_arm=jnp.asarray(parameters.dampers.lever_arm, dtype=float)
+        mr=parameters.mr,
+        lever_arm=jnp.asarray(parameters.dampers.lever_arm, dtype=float),
+        rate_width=None if rate_width is None else jnp.asarray(rate_width, dtype=float),
     )
 
 
 class Clipped(AbstractScheme):
     """MR dampers switched by Dyke's clipped-optimal law around the LQG design of
-    ``parameters.control``; ``width`` (N m)^2 smooths the switch for gradients."""
+    ``parameters.control``; ``width`` (N m)^2 smooths the switch for gradients, and
+    ``rate_width`` (m/s) the dampers' stick-slip (:attr:`MRHingeDamper.rate_width`); None,
+    the default of each, is the exact law and damper."""
 
     width: float | None = None
+    rate_width: float | None = None
 
     name: ClassVar[str] = "clipped"
     acts_on_hinge: ClassVar[bool] = True
@@ -46,7 +51,9 @@ class Clipped(AbstractScheme):
             v_max=jnp.asarray(parameters.mr.v_max, dtype=float),
             width=None if self.width is None else jnp.asarray(self.width, dtype=float),
         )
-        return ClosedLoop(plant=plant, device=_dampers(parameters), controller=law)
+        return ClosedLoop(
+            plant=plant, device=_dampers(parameters, self.rate_width), controller=law
+        )
 
 
 class MROff(AbstractScheme):

@@ -20,3 +20,5 @@ from .space import VARIABLES as VARIABLES
 from .space import DesignSpace as DesignSpace
 from .space import project_budget as project_budget
 from .space import spread_starts as spread_starts
+from .time_energy import TimeEnergy as TimeEnergy
+from .time_energy import TimeEnergySettings as TimeEnergySettings

@@ -126,7 +126,7 @@ class FlutterSpeed(AbstractObjective):
             flutter_frequency=jax.lax.stop_gradient(cp.flutter_frequency),
         )
 
-    def _warm(self, loop, hint: Evaluation):
+    def warm_start(self, loop, hint: Evaluation):
         """(speed, eigenvalue, accepted) of Newton from the hint's flutter point."""
 
         def largest(U):
@@ -169,7 +169,7 @@ class FlutterSpeed(AbstractObjective):
     def evaluate(self, parameters: Parameters, hint: Evaluation) -> Evaluation:
         loop = flutter_loop(parameters, self.scheme)
         frozen = no_grad(loop)
-        U_warm, lam_warm, accepted = self._warm(frozen, hint)
+        U_warm, lam_warm, accepted = self.warm_start(frozen, hint)
 
         def full(_):
             cp = critical_point(

@@ -134,6 +134,8 @@ class StartState(eqx.Module):
     trust: Float[Array, ""]
     step: Int[Array, ""]
     rejected: Int[Array, ""]
+    evaluations: Int[Array, ""]
+    """Objective evaluations (value and gradient) so far, line searches included."""
     converged: Bool[Array, ""]
     reason: Int[Array, ""]
     """A key of :data:`STOP_REASONS` (0 while running)."""
@@ -213,6 +215,7 @@ def begin(problem: Problem, settings: OptimizerSettings, x0: Float[Array, " k"])
         trust=jnp.ones(()),
         step=jnp.zeros((), int),
         rejected=jnp.zeros((), int),
+        evaluations=jnp.ones((), int),
         converged=jnp.asarray(bad | g_done, dtype=bool),
         reason=jnp.where(bad, 4, jnp.where(g_done, 1, 0)),
         best_x=x,
@@ -246,7 +249,7 @@ def _adam_step(problem: Problem, settings: OptimizerSettings, s: StartState):
     polishing = s.step >= settings.steps // 2
     ok = ev.ok & jnp.all(jnp.isfinite(grad)) & (improved | ~polishing)
     states = (opt_state, s.opt_state)
-    return s, trial, trial, ev, grad, states, ok, polishing, settings.patience
+    return s, trial, trial, ev, grad, states, ok, polishing, settings.patience, 1
 
 
 def _lbfgs_step(problem: Problem, settings: OptimizerSettings, s: StartState):
@@ -279,12 +282,26 @@ def _lbfgs_step(problem: Problem, settings: OptimizerSettings, s: StartState):
     no_worse = sign * ev.value <= current + 1e-12 * jnp.abs(current)
     ok = ev.ok & jnp.all(jnp.isfinite(grad)) & jnp.all(jnp.isfinite(u)) & no_worse
     states = (opt_state, opt.init(s.u))
-    return s, u, trial, ev, grad, states, ok, jnp.asarray(True), settings.lbfgs_patience
+    searched = optax.tree_utils.tree_get(opt_state, "num_linesearch_steps")
+    return (
+        s,
+        u,
+        trial,
+        ev,
+        grad,
+        states,
+        ok,
+        jnp.asarray(True),
+        settings.lbfgs_patience,
+        1 + searched,
+    )
 
 
 def _step(problem: Problem, settings: OptimizerSettings, s: StartState) -> StartState:
     stepper = _lbfgs_step if settings.method == "lbfgs" else _adam_step
-    s, u_trial, trial, ev, grad, states, ok, polishing, patience = stepper(problem, settings, s)
+    s, u_trial, trial, ev, grad, states, ok, polishing, patience, used = stepper(
+        problem, settings, s
+    )
     opt_state, on_reject = states
     sign = _sign(problem)
     x = jnp.where(ok, trial, s.x)
@@ -317,6 +334,7 @@ def _step(problem: Problem, settings: OptimizerSettings, s: StartState) -> Start
         trust=trust,
         step=step,
         rejected=s.rejected + (~ok),
+        evaluations=s.evaluations + used,
         converged=jnp.asarray(reason > 0, dtype=bool),
         reason=reason,
         best_x=best_x,

@@ -182,8 +182,8 @@ class DesignSpace(eqx.Module):
 
     def scales(self) -> Float[Array, " k"]:
         """The typical size of each variable, which the optimiser's steps are measured in:
-        the semispan for positions, the budget shared evenly for sizes, the box's upper
-        end for the lever arm."""
+        the semispan for positions, the budget shared evenly for sizes, the geometric
+        centre of its box for the lever arm."""
         parts = []
         for name, s in self.slices().items():
             n = s.stop - s.start
@@ -192,8 +192,8 @@ class DesignSpace(eqx.Module):
             elif name == "viscous_size":
                 share = jnp.where(jnp.isfinite(self.budget), self.budget / self.n_dampers, 10.0)
                 parts.append(jnp.full((n,), share))
-            else:
-                parts.append(jnp.full((n,), self.lever_bounds[1]))
+            else:  # the box's geometric centre: the configured arm, as the service sets it
+                parts.append(jnp.full((n,), jnp.sqrt(self.lever_bounds[0] * self.lever_bounds[1])))
         return jnp.concatenate(parts)
 
 

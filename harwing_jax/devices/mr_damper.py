@@ -50,6 +50,7 @@ __all__ = [
     "hinge_moment_of_force",
     "hysteretic_stiffness",
     "saturation_z",
+    "smooth_abs",
     "stroke_of_deflection",
     "u_rate",
     "viscous_coefficient",
@@ -85,14 +86,30 @@ def _abs_pow(z: Float[Array, "*d"], k: int) -> Float[Array, "*d"]:
     return jax.lax.integer_pow(jnp.abs(z), k)
 
 
-def z_rate(
-    mr: MRDamper, xdot: Float[ArrayLike, "*d"], z: Float[ArrayLike, "*d"]
+def smooth_abs(
+    xdot: Float[ArrayLike, "*d"], width: Float[ArrayLike, ""] | None = None
 ) -> Float[Array, "*d"]:
-    """dz/dt = -gamma |xdot| z |z|^(n-1) - beta xdot |z|^n + A xdot, m/s."""
+    """|xdot|, or with a ``width`` (m/s) xdot tanh(xdot / width): infinitely differentiable,
+    zero at xdot = 0 (so z does not creep at standstill, as sqrt(xdot^2 + w^2) would make it),
+    and within 2 |xdot| exp(-2 |xdot| / width) of |xdot|."""
+    xdot = jnp.asarray(xdot)
+    if width is None:
+        return jnp.abs(xdot)
+    return xdot * jnp.tanh(xdot / width)
+
+
+def z_rate(
+    mr: MRDamper,
+    xdot: Float[ArrayLike, "*d"],
+    z: Float[ArrayLike, "*d"],
+    rate_width: Float[ArrayLike, ""] | None = None,
+) -> Float[Array, "*d"]:
+    """dz/dt = -gamma |xdot| z |z|^(n-1) - beta xdot |z|^n + A xdot, m/s; with a
+    ``rate_width`` (m/s) |xdot| is :func:`smooth_abs` (None: exact)."""
     xdot = jnp.asarray(xdot)
     z = jnp.asarray(z)
     return (
-        -mr.gamma * jnp.abs(xdot) * z * _abs_pow(z, mr.n - 1)
+        -mr.gamma * smooth_abs(xdot, rate_width) * z * _abs_pow(z, mr.n - 1)
         - mr.beta * xdot * _abs_pow(z, mr.n)
         + mr.A * xdot
     )
@@ -146,6 +163,9 @@ class MRHingeDamper(AbstractHingeDevice):
     """Bouc-Wen parameters, SI (one set for every damper, or per-damper arrays)."""
     lever_arm: Float[ArrayLike, "*d"]
     """r_D, m: stroke x = r_D beta, hinge moment -r_D f (scalar or one per damper)."""
+    rate_width: Float[ArrayLike, ""] | None = None
+    """m/s: smooths the stick-slip kink |xdot| of the z equation (:func:`smooth_abs`) for
+    gradients; None (the default) is the exact Bouc-Wen model."""
 
     n_states: ClassVar[int] = 2
     feedthrough: ClassVar[bool] = False
@@ -158,6 +178,6 @@ class MRHingeDamper(AbstractHingeDevice):
     def state_rate(self, deflection, rate, state, command):
         xdot = stroke_of_deflection(self.lever_arm, rate)
         v = jnp.clip(command, 0.0, self.mr.v_max)
-        dz = z_rate(self.mr, xdot, state[:, 0])
+        dz = z_rate(self.mr, xdot, state[:, 0], self.rate_width)
         du = u_rate(self.mr, state[:, 1], v)
         return jnp.stack([dz, du], axis=-1)

@@ -9,6 +9,14 @@ prints ``{"flutter_speed_m_s": ..., "imported_jax": false}``.
 The flutter speed: ``numpy.linalg.eigvals`` of the state matrix A0 + U A1 + U^2 A2 on the
 whole 0.5 m/s grid as one stacked call, the first sign change of the largest oscillatory
 real part, then ``scipy.optimize.brentq`` to 1e-12 m/s.
+
+The damper design (``harwing benchmark``'s optimize row): the passive closed loop is
+A0 + U A1 + U^2 A2 - [0; M^-1 S^T] diag(C_D) [0, S, 0], where S holds the aileron shapes
+at the damper stations. Positions enter only through S, whose shapes (cos(k pi y / l), Eq. 7)
+are evaluated here exactly, so the plant is exported once for every design; the design term
+does not depend on U, so each design only changes A0. ``scipy.optimize.minimize`` with SLSQP
+then moves the positions and sizes under the linear budget sum(C_D) <= B, which L-BFGS-B's
+bounds cannot express.
 """
 
 from __future__ import annotations
@@ -22,7 +30,11 @@ import scipy.optimize
 
 __all__ = [
     "GRID_STEP",
+    "aileron_rows",
     "clipped_optimal_run",
+    "design_flutter_speed",
+    "design_polynomial",
+    "design_slsqp",
     "flutter_bracket",
     "flutter_speed",
     "flutter_speed_near",
@@ -72,6 +84,67 @@ def flutter_speed_near(polynomial, bracket, lo: float, hi: float, widen: float =
         return refine(polynomial, max(lo, a - w), min(hi, b + w))
     except ValueError:
         return flutter_speed(polynomial, lo, hi)
+
+
+def aileron_rows(m: dict, positions) -> np.ndarray:
+    """beta(y_j) on q at each station: psi_k(y) = cos(k pi y / l), k = 0 .. n_aileron - 1,
+    in the aileron columns from ``m["aileron_first"]`` of ``m["n_dof"]``."""
+    y = np.asarray(positions, dtype=float)
+    nb = m["minv_aileron"].shape[1]
+    k0 = int(m["aileron_first"])
+    S = np.zeros((y.shape[0], int(m["n_dof"])))
+    S[:, k0 : k0 + nb] = np.cos(np.arange(nb)[None, :] * np.pi * y[:, None] / m["semispan"])
+    return S
+
+
+def design_polynomial(m: dict, x) -> np.ndarray:
+    """A0, A1, A2 of the passive loop at design x = (positions, viscous sizes) from the plant
+    ``m`` exported once (``A0, A1, A2`` of the plant without dampers; ``minv_aileron``:
+    the aileron columns of M^-1, M with the apparent mass; ``semispan``, ``n_dof``,
+    ``aileron_first``)."""
+    x = np.asarray(x, dtype=float)
+    nd = x.shape[0] // 2
+    S = aileron_rows(m, x[:nd])
+    k0, nb, n = int(m["aileron_first"]), m["minv_aileron"].shape[1], int(m["n_dof"])
+    Sa = S[:, k0 : k0 + nb]
+    A0 = m["A0"].copy()
+    # M^-1 S^T diag(C_D) S, nonzero only in the aileron columns of the qdot block.
+    A0[n : 2 * n, n + k0 : n + k0 + nb] -= m["minv_aileron"] @ (Sa.T * x[nd:]) @ Sa
+    return np.stack([A0, m["A1"], m["A2"]])
+
+
+def design_flutter_speed(m: dict, x, lo: float, hi: float) -> float:
+    """:func:`flutter_speed` of the passive loop at design x (NaN when nothing crosses)."""
+    return flutter_speed(design_polynomial(m, x), lo, hi)
+
+
+def design_slsqp(fun, x0, semispan: float, budget: float, jac=None):
+    """Maximise ``fun`` (the flutter speed of x = (positions, sizes)) by SLSQP: positions in
+    [0, semispan], sizes >= 0, sum(sizes) <= budget. ``jac=None``: SciPy's finite
+    differences (2-point, one-sided at a bound); ``jac=True``: ``fun`` returns (value,
+    gradient). SciPy's defaults otherwise. Returns (OptimizeResult, evaluations of fun)."""
+    x0 = np.asarray(x0, dtype=float)
+    nd = x0.shape[0] // 2
+    calls = [0]
+
+    def negated(x):
+        calls[0] += 1
+        if jac:
+            v, g = fun(x)
+            return -v, -np.asarray(g, dtype=float)
+        return -fun(x)
+
+    a = np.concatenate([np.zeros(nd), -np.ones(nd)])
+    budget_row = {"type": "ineq", "fun": lambda x: budget + a @ x, "jac": lambda x: a}
+    res = scipy.optimize.minimize(
+        negated,
+        x0,
+        method="SLSQP",
+        jac=True if jac else None,
+        bounds=[(0.0, semispan)] * nd + [(0.0, None)] * nd,
+        constraints=[budget_row],
+    )
+    return res, calls[0]
 
 
 def clipped_optimal_run(m: dict, x0, duration: float, fs: float, rtol: float, atol: float):

@@ -11,6 +11,12 @@ gain of the realization shows apart from the rest. Every pair is checked to agre
 ratio (baseline time / this code's time, medians) is reported; a baseline's checked run is
 one of its timed runs, and this code's checked call is its warm-up. Matrix export is never
 charged to the baseline.
+
+The ``optimize`` rows (:mod:`harwing_jax.edges.benchmark_optimize`) time the damper design
+optimisation against SciPy's SLSQP, with finite differences (``optimize``) and driven by this
+code's exact gradient (``optimize_exact_gradient``), on the same problem from the same start.
+There each optimum's flutter speed must be the same by either side's flutter function, and
+the optima must agree to 0.1 % in flutter speed.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from ..model import compact_lag
 from ..services import api
 from ..services.batch import vary, with_value
 from ..services.sweep import sweep
-from . import baseline_numpy
+from . import baseline_numpy, benchmark_optimize
 from .benchmark_time import batched_time, closed_loop_run, median_time, timed
 
 __all__ = ["run"]
@@ -59,6 +65,7 @@ BASELINES = {
     "large_model_strip_form": "grid + brentq on the large model's strip-form matrices",
     "closed_loop": "solve_ivp RK45 per sample period, NumPy right-hand side, LQG fixed beforehand",
     "batched_time": "this code's own single-speed program called once per speed",
+    **benchmark_optimize.BASELINES,
 }
 
 
@@ -219,7 +226,7 @@ def _vary_memory(n_values: int) -> float:
     cmd = [
         sys.executable,
         "-m",
-        "harwing_jax.cli",
+        "harwing_jax.edges.cli",
         "flutter",
         "--vary",
         "air.density",
@@ -266,6 +273,8 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     n_time = 16 if quick else 64
     progress(f"{n_time} speeds: one vmapped call against {n_time} calls")
     times["batched_time"] = dict(zip(("baseline", "harwing"), batched_time(n_time, 2.0)))
+    optimize = benchmark_optimize.optimize_row(quick, progress)
+    times.update(optimize["times"])
     progress("cold start")
     cold, cached, numpy_s = _cold_start(3 if quick else 5)
     return {
@@ -285,6 +294,7 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
         "batched_time_speeds": n_time,
         "vary_peak_memory_gib": vary_gib,
         "large_model_strips": n_strips,
+        "optimize": optimize["details"],
         "machine": _machine(),
         "quick": quick,
     }

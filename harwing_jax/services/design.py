@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import programs
+from ..control import NONLINEAR_NAMES
 from ..design import (
     STOP_REASONS,
     VARIABLES,
@@ -35,6 +36,7 @@ from ..design import (
     LyapunovEnergy,
     OptimizerSettings,
     Problem,
+    TimeEnergy,
     advance,
     begin,
     spread_starts,
@@ -44,6 +46,7 @@ from ..status import Status
 from .api import flutter
 from .design_budget import least_budget
 from .prepare import NumericalFailure, check_speed, host_only, resolve_scheme, resolve_search
+from .timedomain import semi_active_flutter
 
 __all__ = [
     "OBJECTIVES",
@@ -74,6 +77,10 @@ CONVERGED_REASONS = (1, 2, 5)
 gradient vanished, the best objective stopped improving, or no improving step was left
 above the trust floor (a kink of the flutter speed ends there). Not the step limit."""
 
+STARTS, STEPS = 8, 150
+"""Default starts and most steps per start."""
+TIME_STARTS, TIME_STEPS = 2, 25
+"""The time-energy objective's defaults (one evaluation takes about a second)."""
 MAX_STARTS = 64
 MAX_STEPS = 10000
 CHUNK = 25
@@ -121,6 +128,8 @@ class OptimizeReport:
     optimized: DesignResult
     converged: bool
     steps: int
+    evaluations: int
+    """Objective evaluations (value and gradient) of every start, line searches included."""
     starts: list
     """Per start: its first design, its best design (verified), steps, reason."""
     history: dict
@@ -143,6 +152,7 @@ class OptimizeReport:
             "optimized": self.optimized.to_dict(),
             "converged": self.converged,
             "steps": self.steps,
+            "evaluations": self.evaluations,
             "starts": self.starts,
         }
         if self.budget_trials is not None:
@@ -230,8 +240,10 @@ def _run_starts(problem, settings, xs, progress, label=""):
     return jax.device_get(states)
 
 
-def _flutter_of(cfg: Config, space: DesignSpace, x, control: str):
-    """Verified flutter speed (m/s or None) and its reason for the design x of ``cfg``."""
+def _flutter_of(cfg: Config, space: DesignSpace, x, control: str, nonlinear: bool = True):
+    """Verified flutter speed (m/s or None) and its reason for the design x of ``cfg``:
+    the linear flutter search, or for an MR scheme the semi-active search of runs (half a
+    minute a design, so it runs where ``nonlinear`` asks)."""
     d = cfg.dampers
     parts = {k: np.asarray(v) for k, v in space.split(jnp.asarray(x)).items()}
     new = dataclasses.replace(
@@ -242,14 +254,19 @@ def _flutter_of(cfg: Config, space: DesignSpace, x, control: str):
     )
     design_cfg = dataclasses.replace(cfg, dampers=new)
     try:
-        rep = flutter(design_cfg, control)
+        if control in NONLINEAR_NAMES:
+            if not nonlinear:
+                return design_cfg, None, "not computed for every start (runs); see optimized"
+            rep = semi_active_flutter(design_cfg, control)
+        else:
+            rep = flutter(design_cfg, control)
     except NumericalFailure as e:
         return design_cfg, None, str(e)
     return design_cfg, rep.flutter_speed_m_s, rep.reason
 
 
-def _result(cfg, space, x, control, value) -> DesignResult:
-    design_cfg, speed, reason = _flutter_of(cfg, space, x, control)
+def _result(cfg, space, x, control, value, nonlinear=True) -> DesignResult:
+    design_cfg, speed, reason = _flutter_of(cfg, space, x, control, nonlinear)
     d = design_cfg.dampers
     return DesignResult(
         damper_positions_m=np.asarray(d.positions, float).tolist(),
@@ -271,8 +288,8 @@ def optimize(
     budget: float | None = None,
     target_speed: float | None = None,
     speed: float | None = None,
-    starts: int = 8,
-    steps: int = 150,
+    starts: int | None = None,
+    steps: int | None = None,
     seed: int = 0,
     method: str | None = None,
     settings: OptimizerSettings | None = None,
@@ -280,6 +297,11 @@ def optimize(
 ) -> OptimizeReport:
     """Optimise the damper design of ``cfg`` (see the module docstring for the problems)."""
     variables = parse_variables(variables)
+    # A time-domain evaluation costs about a second (8 runs of 4 s and their tangents)
+    # where a flutter search costs milliseconds: fewer starts and steps by default.
+    quick = objective == "time-energy"
+    starts = (TIME_STARTS if quick else STARTS) if starts is None else starts
+    steps = (TIME_STEPS if quick else STEPS) if steps is None else steps
     _check_request(cfg, objective, variables, control, starts, steps)
     scheme = resolve_scheme(cfg, control, linear=objective != "time-energy")
     search = resolve_search(cfg)
@@ -366,13 +388,15 @@ def optimize(
     winner = int(np.argmax(scores))
     per_start = []
     for j in range(xs.shape[0]):
-        res = _result(cfg, space, best_x[j], control, float(cold.value[j]) if ok[j] else None)
+        value = float(cold.value[j]) if ok[j] else None
+        res = _result(cfg, space, best_x[j], control, value, nonlinear=j == winner)
         per_start.append(
             {
                 "start": np.asarray(xs[j]).tolist(),
                 "best": res.to_dict(),
                 "steps": int(states.step[j]),
                 "rejected_steps": int(states.rejected[j]),
+                "evaluations": int(states.evaluations[j]),
                 "stopped": STOP_REASONS[int(states.reason[j])],
             }
         )
@@ -391,6 +415,7 @@ def optimize(
         optimized=DesignResult(**per_start[winner]["best"]),
         converged=bool(ok[winner]) and int(states.reason[winner]) in CONVERGED_REASONS,
         steps=int(np.sum(states.step)),
+        evaluations=int(np.sum(states.evaluations)),
         starts=per_start,
         history={
             "objective": np.asarray(h.objective),
@@ -412,8 +437,6 @@ def objective_of(objective: str, scheme, search, speed):
         )
     if objective == "energy":
         return LyapunovEnergy(scheme, jnp.asarray(speed))
-    from ..design.time_energy import TimeEnergy
-
     return TimeEnergy.for_speed(scheme, speed)
 
 

@@ -57,8 +57,13 @@ def add_parsers(sub) -> None:
         "flutter speed) and up to where the margin looks (default 1.1 x the configured "
         "design's flutter speed)",
     )
-    p.add_argument("--starts", type=int, default=8, help="starts (default 8)")
-    p.add_argument("--steps", type=int, default=150, help="most steps per start (default 150)")
+    p.add_argument("--starts", type=int, default=None, help="starts (default 8; time-energy 2)")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="most steps per start (default 150; time-energy 25)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
     p.add_argument(
         "--method",
