@@ -307,3 +307,19 @@ def test_reproduce_design_section(soft, tmp_path):
         "damper_layout.png",
         "objective_map.png",
     }
+
+
+def test_least_budget_brackets_and_bisects_a_known_threshold():
+    """Problem (b)'s outer loop on a stand-in whose best flutter speed reaches the target
+    from a budget of exactly 21.7: doubling from 5 brackets it, bisection closes it to
+    BUDGET_RTOL, and every trial is recorded once."""
+    from harwing_jax.services.design_budget import BUDGET_RTOL, least_budget
+
+    def best_speed(b):
+        return (20.0 if b >= 21.7 else 15.0), b
+
+    found, trials, budget = least_budget(best_speed, 5.0, 18.0)
+    assert 21.7 <= budget <= 21.7 * (1 + BUDGET_RTOL)
+    assert found == budget
+    tried = [t[0] for t in trials]
+    assert tried[:4] == [5.0, 10.0, 20.0, 40.0] and len(set(tried)) == len(tried)

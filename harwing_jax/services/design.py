@@ -384,6 +384,13 @@ def optimize(
     first = jax.device_get(evaluate_many(problem, jnp.asarray(xs[:1])))
     sign = 1.0 if problem.objective.maximise else -1.0
     ok = (np.asarray(cold.status) == Status.FOUND) & np.isfinite(np.asarray(cold.value))
+    if not np.any(ok):
+        reasons = sorted({Status(int(c)).message for c in np.asarray(cold.status)})
+        raise NumericalFailure(
+            Status(int(cold.status[0])),
+            f"no start reached a design where the {objective} objective is defined: "
+            + "; ".join(reasons),
+        )
     scores = np.where(ok, sign * np.asarray(cold.value), -np.inf)
     winner = int(np.argmax(scores))
     per_start = []
