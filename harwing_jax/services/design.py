@@ -29,7 +29,6 @@ from .. import programs
 from ..control import NONLINEAR_NAMES
 from ..design import (
     STOP_REASONS,
-    VARIABLES,
     DesignSpace,
     FlutterMargin,
     FlutterSpeed,
@@ -45,6 +44,7 @@ from ..params import Config
 from ..status import Status
 from .api import flutter
 from .design_budget import least_budget
+from .design_checks import OBJECTIVES, check_budget, check_request, parse_variables
 from .prepare import NumericalFailure, check_speed, host_only, resolve_scheme, resolve_search
 from .timedomain import semi_active_flutter
 
@@ -56,12 +56,8 @@ __all__ = [
     "parse_variables",
 ]
 
-OBJECTIVES = ("flutter-speed", "margin", "energy", "time-energy")
-"""The names ``--objective`` accepts."""
 METHODS = ("lbfgs", "adam")
 
-LINEAR_CONTROLS = ("passive",)
-"""Schemes the linear objectives optimise: the viscous dampers' sizes enter only there."""
 
 ENERGY_SPEED_FACTOR = 1.1
 """The energy objectives' default speed: this times the uncontrolled flutter speed."""
@@ -81,22 +77,8 @@ STARTS, STEPS = 8, 150
 """Default starts and most steps per start."""
 TIME_STARTS, TIME_STEPS = 2, 25
 """The time-energy objective's defaults (one evaluation takes about a second)."""
-MAX_STARTS = 64
-MAX_STEPS = 10000
 CHUNK = 25
 """Steps per call of the compiled program between progress reports."""
-
-
-def parse_variables(text) -> tuple[str, ...]:
-    """``"positions,viscous_size"`` (or a sequence of names) as a tuple of names."""
-    names = [n.strip() for n in text.split(",")] if isinstance(text, str) else list(text)
-    bad = [n for n in names if n not in VARIABLES]
-    if bad or not names or len(set(names)) != len(names):
-        raise ValueError(
-            f"variables: {','.join(names) or '(none)'} is invalid: a comma-separated list of "
-            f"{', '.join(VARIABLES)}, each once"
-        )
-    return tuple(n for n in VARIABLES if n in names)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,45 +140,6 @@ class OptimizeReport:
         if self.budget_trials is not None:
             out["budget_trials"] = self.budget_trials
         return out
-
-
-def _check_request(cfg: Config, objective, variables, control, starts, steps):
-    if objective not in OBJECTIVES:
-        raise ValueError(f"objective: {objective!r} is unknown; allowed: {', '.join(OBJECTIVES)}")
-    n = cfg.dampers.n_dampers
-    if n == 0:
-        raise ValueError("dampers.positions: the configuration has no dampers to optimise")
-    if "positions" in variables and cfg.model.n_aileron < 2:
-        raise ValueError(
-            f"variables: positions cannot change anything with model.n_aileron = "
-            f"{cfg.model.n_aileron}: every damper station sees the same aileron motion (or "
-            "none); set model.n_aileron >= 2 or leave positions out"
-        )
-    if objective == "time-energy":
-        if control != "clipped":
-            raise ValueError("control: the time-energy objective runs the MR dampers: clipped")
-        if "viscous_size" in variables:
-            raise ValueError(
-                "variables: viscous_size does not enter the MR loop of time-energy; choose "
-                "positions and/or lever_arm"
-            )
-    else:
-        if control not in LINEAR_CONTROLS:
-            raise ValueError(
-                f"control: the {objective} objective optimises the viscous dampers: "
-                f"{', '.join(LINEAR_CONTROLS)} (got {control!r})"
-            )
-        if "lever_arm" in variables:
-            raise ValueError(
-                "variables: lever_arm acts only on the MR dampers (objective time-energy)"
-            )
-    for name, value, hi in (("starts", starts, MAX_STARTS), ("steps", steps, MAX_STEPS)):
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | np.integer)
-            or not (1 <= value <= hi)
-        ):
-            raise ValueError(f"{name} = {value!r} is invalid: an integer in [1, {hi}]")
 
 
 def space_of(cfg: Config, variables, budget) -> DesignSpace:
@@ -302,14 +245,14 @@ def optimize(
     quick = objective == "time-energy"
     starts = (TIME_STARTS if quick else STARTS) if starts is None else starts
     steps = (TIME_STEPS if quick else STEPS) if steps is None else steps
-    _check_request(cfg, objective, variables, control, starts, steps)
+    check_request(cfg, objective, variables, control, starts, steps)
     scheme = resolve_scheme(cfg, control, linear=objective != "time-energy")
     search = resolve_search(cfg)
     total = float(np.sum(cfg.dampers.viscous_size))
     if budget is None:
         budget = total if "viscous_size" in variables else math.inf
     else:
-        budget = _check_budget(budget)
+        budget = check_budget(budget)
     if target_speed is not None:
         if "viscous_size" not in variables:
             raise ValueError("target_speed: problem (b) sizes the dampers: add viscous_size")
@@ -445,13 +388,3 @@ def objective_of(objective: str, scheme, search, speed):
     if objective == "energy":
         return LyapunovEnergy(scheme, jnp.asarray(speed))
     return TimeEnergy.for_speed(scheme, speed)
-
-
-def _check_budget(budget) -> float:
-    try:
-        b = float(budget)
-    except (TypeError, ValueError):
-        raise ValueError(f"budget = {budget!r} is invalid: a number > 0 (N m s/rad)") from None
-    if not (math.isfinite(b) and b > 0):
-        raise ValueError(f"budget = {budget!r} is invalid: must be finite and > 0 (N m s/rad)")
-    return b
