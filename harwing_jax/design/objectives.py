@@ -74,6 +74,8 @@ class AbstractObjective(eqx.Module):
     maximise: ClassVar[bool]
     floor: ClassVar[float] = 0.0
     """The optimiser's relative stopping tests compare changes with max(|value|, floor)."""
+    gradient_mode: ClassVar[str] = "reverse"
+    """How the optimiser differentiates the value: "reverse" or "forward" (jax.jacfwd)."""
 
     def __call__(self, parameters: Parameters) -> Evaluation:
         raise NotImplementedError

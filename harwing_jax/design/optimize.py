@@ -97,13 +97,12 @@ class Problem(eqx.Module):
 
     def evaluate(self, x: Float[Array, " k"], hint: Evaluation):
         """(evaluation, gradient of its value in x) at design x."""
-        mode = getattr(self.objective, "gradient_mode", "reverse")
 
         def value(x):
             ev = self.objective.evaluate(self.space.set(self.parameters, x), hint)
             return ev.value, ev
 
-        if mode == "forward":
+        if self.objective.gradient_mode == "forward":
             grad, ev = jax.jacfwd(value, has_aux=True)(x)
         else:
             (_, ev), grad = jax.value_and_grad(value, has_aux=True)(x)
@@ -159,13 +158,19 @@ def _optimizer(settings: OptimizerSettings) -> optax.GradientTransformation:
     return optax.adam(schedule)
 
 
+PROBE = 1e-3
+"""Step, in scaled variables, of the projected-gradient test: small enough to read the
+tangent cone at an active bound, large against round-off."""
+
+
 def _projected_gradient(problem: Problem, x, grad, sign):
-    """The projected gradient in scaled variables: (x - P(x - g)) / 1, zero at a KKT point
-    (the step to the boundary where a bound is active, the gradient where none is)."""
+    """(x - P(x - t s g)) / (t s) in scaled variables with t = PROBE: the gradient of the
+    minimised objective where no bound is active, its component along the feasible set
+    where one is, zero at a KKT point."""
     scales = problem.space.scales()
     descent = sign * grad * scales  # d(minimised objective)/d(scaled variable)
-    moved = problem.space.project(x - descent * scales * 1e-3)
-    return (x - moved) / (scales * 1e-3)
+    moved = problem.space.project(x - descent * scales * PROBE)
+    return (x - moved) / (scales * PROBE)
 
 
 def _record(h: History, i, ev: Evaluation, gnorm, x, accepted) -> History:

@@ -69,10 +69,6 @@ class DesignSpace(eqx.Module):
                 at += size
         return out
 
-    @property
-    def size(self) -> int:
-        return sum(s.stop - s.start for s in self.slices().values())
-
     def get(self, parameters: Parameters) -> Float[Array, " k"]:
         d = parameters.dampers
         parts = {
@@ -124,12 +120,6 @@ class DesignSpace(eqx.Module):
     # c = B z_i^2 / sum(z^2) with one slack z (so sum(c) <= B, and a vertex of the set, one
     # damper taking the whole budget, lies at a finite z). Onto, smooth, no clip anywhere;
     # its stationary points (u at a bound, z_i = 0) are where a variable sits on its bound.
-
-    @property
-    def n_free(self) -> int:
-        """Length of the unconstrained vector: one slack more where a budget binds."""
-        slack = "viscous_size" in self.names and self.has_budget
-        return self.size + int(slack)
 
     def to_design(self, u: Float[Array, " m"]) -> Float[Array, " k"]:
         """The feasible design of the unconstrained vector u."""

@@ -7,6 +7,8 @@ Plain arrays in, :class:`matplotlib.figure.Figure` out (no pyplot state), as in
 
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -91,8 +93,6 @@ def map_figure(y1, y2, values, paths, *, name: str, unit: str, best=None):
 
 def save_design_figures(out, result: dict, history: dict, semispan: float, grid=None):
     """Write the figures into ``out``; returns their paths."""
-    import pathlib
-
     out = pathlib.Path(out)
     paths = [
         write_figure(

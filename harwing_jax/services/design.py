@@ -324,7 +324,8 @@ def optimize(
     # start alone.
     best_x = np.asarray(states.best_x)
     cold = jax.device_get(evaluate_many(problem, jnp.asarray(best_x)))
-    first = jax.device_get(evaluate_many(problem, jnp.asarray(xs[:1])))
+    # All starts, not xs[:1]: the same shape reuses the program compiled for best_x.
+    first = jax.device_get(evaluate_many(problem, jnp.asarray(xs)))
     sign = 1.0 if problem.objective.maximise else -1.0
     ok = (np.asarray(cold.status) == Status.FOUND) & np.isfinite(np.asarray(cold.value))
     if not np.any(ok):
