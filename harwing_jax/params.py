@@ -29,9 +29,10 @@ import math
 import equinox as eqx
 from jaxtyping import ArrayLike, Float
 
-from .rules import Flag, Integer, Real, Reals, leaf, setting
+from .rules import Choice, Flag, Integer, Real, Reals, leaf, setting
 
 __all__ = [
+    "INITIAL_MODES",
     "Wing",
     "Air",
     "Model",
@@ -51,6 +52,9 @@ _NON_NEGATIVE = Real(ge=0)
 _ANY = Real()
 _RATIO = Real(ge=0, lt=1)
 _CHORD = "semichords aft of mid-chord"
+
+INITIAL_MODES = ("at-flutter-speed", "at-speed")
+"""The readings of the initial condition's critical eigenvector (``simulation.initial_mode``)."""
 
 
 class Wing(eqx.Module):
@@ -228,7 +232,8 @@ class Simulation(eqx.Module):
 
     duration: float = setting("s", _POSITIVE)
     initial_aileron_deg: float = setting("deg", Real(gt=-90, lt=90))
-    """Tip aileron deflection of the initial condition, degrees."""
+    """Tip aileron deflection of the initial condition, degrees; not used when
+    ``initial_energy`` is given."""
     rtol: float = setting("", Real(ge=1e-13, le=1e-3))
     """Relative tolerance of the solver. Looser than 1e-6, a verdict is checked by a rerun
     100 times tighter (docs/conventions.md §8); looser than 1e-3, the clipped-optimal
@@ -238,6 +243,13 @@ class Simulation(eqx.Module):
     initial state must exceed it 1e4 times (docs/conventions.md §8)."""
     sample_rate: float = setting("Hz", Real(ge=10, le=1e6), default=1000.0)
     """Rate at which a sampled (digital) law such as clipped-optimal is evaluated and held."""
+    initial_mode: str = setting("", Choice(INITIAL_MODES), default="at-flutter-speed")
+    """Which critical eigenvector the initial condition is (docs/conventions.md §8): that of
+    the uncontrolled wing at its own flutter speed, the same state at every simulated speed
+    (``"at-flutter-speed"``), or that at the simulated speed (``"at-speed"``)."""
+    initial_energy: float | None = setting("J", Real(gt=0, le=1e9, optional=True), default=None)
+    """Structural energy of the initial condition, J; None (absent): the size is set by
+    ``initial_aileron_deg`` instead."""
 
 
 class FlutterSearch(eqx.Module):

@@ -64,7 +64,8 @@ def _mr() -> MRDamper:
 
 def _control() -> Control:
     # Bryson's rule on the hu-zhou-2007 wing (the paper gives no weights): the state weight
-    # 1 / (2 E0), E0 = 0.83 J the structural energy of the 10 degree initial condition; the
+    # 0.6 = 1 / (2 E0) for E0 = 0.83 J (the 10 degree initial condition has 0.7533 J, which
+    # would give 0.664; 0.6 is kept since every pinned controlled result uses it); the
     # input weight 1 / M_sat^2, M_sat = r_D (alpha_a + alpha_b v_max) z_u = 3.94 N m the
     # largest hinge moment an MR damper on LEVER_ARM delivers, so the LQG asks for moments
     # the dampers can give. W/V = 1e6: a larger ratio only speeds up the estimator's poles.

@@ -27,6 +27,7 @@ __all__ = [
     "Real",
     "Integer",
     "Flag",
+    "Choice",
     "Reals",
     "leaf",
     "setting",
@@ -248,6 +249,22 @@ class Flag(Rule):
         if not isinstance(value, bool | np.bool_):
             raise ValueError(f"{key} = {_fmt(value)} is invalid: must be true or false")
         return bool(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class Choice(Rule):
+    """One of a few names."""
+
+    options: tuple[str, ...]
+
+    def parse(self, key, value, unit=""):
+        return self.check(key, value, unit)
+
+    def check(self, key, value, unit=""):
+        if not isinstance(value, str) or value not in self.options:
+            allowed = ", ".join(f'"{o}"' for o in self.options)
+            raise ValueError(f"{key} = {describe(value)} is invalid: must be one of {allowed}")
+        return value
 
 
 @dataclasses.dataclass(frozen=True)

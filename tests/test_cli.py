@@ -78,6 +78,7 @@ def reproduce_run(tmp_path_factory):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(reproduce, "_stage_design", lambda cfg, out, progress: ({}, [], ""))
+        mp.setattr(reproduce, "_stage_maps", lambda cfg, out, progress: ({}, [], ""))
         return out, harwing_ok(
             "reproduce", "--set", "simulation.duration=1", "--out", str(out), "--json"
         )

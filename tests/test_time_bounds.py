@@ -148,9 +148,9 @@ def test_a_semi_active_search_keeps_only_energies():
     """64 damper stations and a 2000 s run: 6.1 GB before issue 13 (every state of 12
     runs); the estimate is now 12 x 2e6 samples x one float, three times."""
     cfg = presets.hu_zhou_2007()
-    options = timedomain._options(cfg, duration=2000.0)
+    options = timedomain.run_options(cfg, duration=2000.0)
     scheme = scheme_named("clipped")
-    need = timedomain._check_run_memory(cfg, scheme, options, 12, states=False)
+    need = timedomain.check_run_memory(cfg, scheme, options, 12, states=False)
     assert need == 3 * 8 * 2_000_001 * 12
 
 
@@ -243,7 +243,7 @@ def test_loose_tolerances_whose_verdict_changes_when_tightened_are_reported(monk
     def fake(parameters, scheme, speeds, x0, options):
         onset = 20.0 if options.rtol > timedomain.CHECKED_RTOL else 15.0
         rates = np.asarray(speeds) - onset
-        return rates, rates < 0, np.zeros(rates.shape, np.int32)
+        return rates, rates < 0, np.zeros(rates.shape, np.int32), np.zeros(rates.shape + (2,))
 
     monkeypatch.setattr(timedomain, "_growth_rates", fake)
     loose = load_config("hu-zhou-2007", None, ["simulation.rtol=1e-4", "simulation.atol=1e-6"])

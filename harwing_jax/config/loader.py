@@ -250,7 +250,8 @@ def to_toml(cfg: Config) -> str:
 
     ``load_config(file=<this text saved>)`` gives back an equal Config. The top-level preset is
     ``cfg.name`` when that names a preset (else the default preset, with a comment); only
-    ``control.design_speed`` is omitted when absent (scheduled), since TOML has no null.
+    absent keys (``control.design_speed`` when scheduled, ``simulation.initial_energy``)
+    are omitted, since TOML has no null.
     """
     if not isinstance(cfg, Config):
         raise ValueError(f"config: expected a harwing_jax Config, got {type(cfg).__name__}")
@@ -266,7 +267,7 @@ def to_toml(cfg: Config) -> str:
             section = k.toml_section
             lines += ["", f"[{section}]"]
         value = k.get(cfg)
-        if k.name == "control.design_speed" and np.isnan(float(value)):
+        if value is None or (k.name == "control.design_speed" and np.isnan(float(value))):
             continue
         lines.append(f"{k.toml_field} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"

@@ -11,7 +11,14 @@ from matplotlib.figure import Figure
 
 from .io import write_figure
 
-__all__ = ["damper_figure", "save_time_figures", "tip_history_figure"]
+__all__ = ["computed", "damper_figure", "save_time_figures", "tip_history_figure"]
+
+
+def computed(history) -> int:
+    """Samples of ``history`` that were computed: a run stopped for divergence holds its
+    state after the stop, and a line drawn on would read as a physical freeze."""
+    stop = int(history.diverged_segment)
+    return stop + 1 if stop > 0 else np.asarray(history.t).shape[0]
 
 
 def tip_history_figure(history, baseline=None, *, label: str = "", title: str = "") -> Figure:
@@ -24,16 +31,23 @@ def tip_history_figure(history, baseline=None, *, label: str = "", title: str = 
         ("tip pitch (deg)", 180 / np.pi),
         ("aileron (deg)", 180 / np.pi),
     ]
+    n = computed(history)
+    nb = computed(baseline) if baseline is not None else 0
     for i, (ax, (name, scale)) in enumerate(zip(axes, rows, strict=True)):
         if baseline is not None:
             ax.plot(
-                baseline.t,
-                np.asarray(baseline.tip)[:, i] * scale,
+                np.asarray(baseline.t)[:nb],
+                np.asarray(baseline.tip)[:nb, i] * scale,
                 color="0.6",
                 lw=0.8,
                 label="uncontrolled",
             )
-        ax.plot(history.t, np.asarray(history.tip)[:, i] * scale, lw=0.9, label=label or None)
+        ax.plot(
+            np.asarray(history.t)[:n],
+            np.asarray(history.tip)[:n, i] * scale,
+            lw=0.9,
+            label=label or None,
+        )
         ax.set_ylabel(name)
         ax.grid(True, lw=0.4, alpha=0.5)
     axes[-1].set_xlabel("time (s)")
@@ -49,20 +63,21 @@ def damper_figure(history, *, lever_arm: float, title: str = "") -> Figure:
     command (V for MR dampers)."""
     fig = Figure(figsize=(7.0, 5.0))
     top, bottom = fig.subplots(2, 1, sharex=True)
-    t = np.asarray(history.t)
+    n = computed(history)
+    t = np.asarray(history.t)[:n]
     for j in range(np.asarray(history.moment).shape[1]):
         line = top.plot(
-            t, np.asarray(history.moment)[:, j] / lever_arm, lw=0.8, label=f"damper {j + 1}"
+            t, np.asarray(history.moment)[:n, j] / lever_arm, lw=0.8, label=f"damper {j + 1}"
         )[0]
         top.plot(
             t,
-            np.asarray(history.desired_moment)[:, j] / lever_arm,
+            np.asarray(history.desired_moment)[:n, j] / lever_arm,
             lw=0.6,
             ls="--",
             color=line.get_color(),
             label=f"desired {j + 1}",
         )
-        bottom.plot(t, np.asarray(history.command)[:, j], lw=0.8, color=line.get_color())
+        bottom.plot(t, np.asarray(history.command)[:n, j], lw=0.8, color=line.get_color())
     top.set_ylabel("force (N)")
     bottom.set_ylabel("command (V or N m)")
     bottom.set_xlabel("time (s)")

@@ -72,6 +72,12 @@ def _reduced_frequency(rep: FlutterReport, semichord: float) -> float | None:
     return 2 * math.pi * rep.flutter_frequency_hz * semichord / rep.flutter_speed_m_s
 
 
+
+def _stage_maps(cfg: Config, out: pathlib.Path, progress):
+    from .reproduce_maps import stage_maps
+
+    return stage_maps(cfg, out, progress)
+
 def _stage_paper(cfg: Config, literal: Config):
     """Uncontrolled flutter of the configuration and of Table 1 read literally: the two
     reports, the results and the table rows."""
@@ -358,6 +364,10 @@ def reproduce(
     figs, arrays = _stage_figures(cfg, literal, reports, out)
     progress("time histories for Figs. 4 and 6-10")
     figs += _stage_time_figures(cfg, out)
+    progress("stability maps over the initial amplitude")
+    maps, map_figs, map_text = _stage_maps(cfg, out, progress)
+    results["stability_maps"] = maps
+    figs += map_figs
     progress("optimised damper design (soft flexible aileron)")
     design, design_figs, design_text = _stage_design(cfg, out, progress)
     results["design"] = design
@@ -374,6 +384,7 @@ def reproduce(
         f"({cal['newton_steps']} Newton step(s) from {cal['initial_factor']:.10g}); "
         f"F / ((2 pi)^2 m) = {cal['factor_over_4pi2_mass']:.5f}.",
         "",
+        map_text,
         design_text,
         "Figures: " + ", ".join(str(p.relative_to(out)) for p in figs),
         "",

@@ -18,7 +18,9 @@ from .runs import RunOptions as RunOptions
 from .runs import closed_loop_run as closed_loop_run
 from .runs import growth_rates as growth_rates
 from .runs import initial_state as initial_state
+from .runs import initial_states as initial_states
 from .runs import run_loop as run_loop
+from .runs import structural_energy as structural_energy
 from .runs import uncontrolled_plant as uncontrolled_plant
 from .sweep import complete_sweep as complete_sweep
 from .sweep import eigenvalues_chunked as eigenvalues_chunked

@@ -18,14 +18,24 @@ from jaxtyping import Array, Bool, Float, Int
 from ..control import AbstractScheme, ClosedLoop, build_loop
 from ..model import Plant, assemble
 from ..params import Parameters
-from ..simulate import History, decaying, growth_rate, replace_controller, run, run_energy
+from ..simulate import (
+    History,
+    decaying,
+    growth_rate,
+    growth_window,
+    replace_controller,
+    run,
+    run_energy,
+)
 
 __all__ = [
     "RunOptions",
     "closed_loop_run",
     "growth_rates",
     "initial_state",
+    "initial_states",
     "run_loop",
+    "structural_energy",
     "uncontrolled_plant",
 ]
 
@@ -55,20 +65,43 @@ def uncontrolled_plant(parameters: Parameters) -> Plant:
 
 
 def initial_state(
-    plant: Plant, reference_speed: Float[Array, ""], aileron: Float[Array, ""]
+    plant: Plant,
+    reference_speed: Float[Array, ""],
+    size: Float[Array, ""],
+    by: str = "aileron",
 ) -> Float[Array, " n_states"]:
     """The critical eigenvector of ``plant`` (uncontrolled) at ``reference_speed`` (m/s),
-    real part with the phase that makes the tip aileron deflection real, scaled to
-    ``aileron`` (rad) there. Plant state only; devices and controller start at rest.
+    real part with the phase that makes the tip aileron deflection real and positive,
+    scaled to ``size``: the tip aileron deflection in rad (``by="aileron"``) or the
+    structural energy in J (``by="energy"``, a static choice). Plant state only; devices
+    and controller start at rest.
 
     The critical eigenvector is the oscillatory one with the largest real part. Not finite
-    where that mode does not move the tip aileron (nothing to scale it by): the caller
+    where that mode does not move the tip aileron (nothing to phase it by): the caller
     checks."""
     lam, vectors = jnp.linalg.eig(plant.state_matrix(reference_speed))
     oscillatory = jnp.abs(lam.imag) > 1e-9 * jnp.abs(lam)
     v = vectors[:, jnp.argmax(jnp.where(oscillatory, lam.real, -jnp.inf))]
-    tip = plant.tip_aileron @ v[plant.q]
-    return jnp.real(v / tip) * aileron
+    unit = jnp.real(v / (plant.tip_aileron @ v[plant.q]))  # 1 rad of tip aileron
+    if by == "aileron":
+        return unit * size
+    if by == "energy":
+        energy = 0.5 * unit @ plant.structural_energy_weight() @ unit
+        return unit * jnp.sqrt(size / energy)
+    raise ValueError(f"by = {by!r} is invalid: must be 'aileron' or 'energy'")
+
+
+def initial_states(
+    plant: Plant, speeds: Float[Array, " n"], size: Float[Array, " n"], by: str = "aileron"
+) -> Float[Array, "n n_states"]:
+    """:func:`initial_state` at each of ``speeds`` with its ``size``, one eigen-solve after
+    another (LAPACK inside: see harwing_jax.services.batch on jaxlib's CPU pool)."""
+    return jax.lax.map(lambda a: initial_state(plant, a[0], a[1], by), (speeds, size))
+
+
+def structural_energy(plant: Plant, x: Float[Array, "*b n_states"]) -> Float[Array, "*b"]:
+    """X^T W X / 2 of plant states, J: the energy a run starts with."""
+    return 0.5 * jnp.einsum("...i,ij,...j->...", x, plant.structural_energy_weight(), x)
 
 
 def _settings(options: RunOptions) -> dict:
@@ -109,20 +142,22 @@ def growth_rates(
     parameters: Parameters,
     scheme: AbstractScheme,
     speeds: Float[Array, " n"],
-    x0: Float[Array, " m"],
+    x0: Float[Array, "n m"],
     options: RunOptions,
-) -> tuple[Float[Array, " n"], Bool[Array, " n"], Int[Array, " n"]]:
-    """Energy growth rates (1/s) of runs at each speed, side by side, their verdicts
-    (:func:`harwing_jax.simulate.decaying`) and their statuses. Only the energies of the
-    runs are kept (:func:`harwing_jax.simulate.run_energy`)."""
+) -> tuple[Float[Array, " n"], Bool[Array, " n"], Int[Array, " n"], Float[Array, "n 2"]]:
+    """Energy growth rates (1/s) of runs at each speed from their own initial states
+    (row i of ``x0`` at ``speeds[i]``), side by side; their verdicts
+    (:func:`harwing_jax.simulate.decaying`), statuses and growth windows (s). Only the
+    energies of the runs are kept (:func:`harwing_jax.simulate.run_energy`)."""
     loop = build_loop(parameters, scheme, "modal")
     # The designs one speed at a time (LAPACK inside: see harwing_jax.services.batch on
     # jaxlib's CPU pool), then the runs side by side: their right-hand sides are matrix-
     # vector products only.
     loops = jax.lax.map(lambda u: replace_controller(loop, u), speeds)
 
-    def one(loop_u, u):
-        trace = run_energy(loop_u, u, x0, **_settings(options))
-        return growth_rate(trace), decaying(trace), trace.status
+    def one(loop_u, u, x0_u):
+        trace = run_energy(loop_u, u, x0_u, **_settings(options))
+        window = jnp.stack(growth_window(trace))
+        return growth_rate(trace), decaying(trace), trace.status, window
 
-    return jax.vmap(one)(loops, speeds)
+    return jax.vmap(one)(loops, speeds, x0)

@@ -23,9 +23,9 @@ from ..config import check_speed_range
 from ..params import Config
 from ..programs import RunOptions
 from ..rules import float_vector
-from ..simulate import History, at_rest, decaying
+from ..simulate import History, at_rest, decaying, growth_window
 from ..status import Status
-from .api import flutter
+from .initial_condition import RESOLVED_AMPLITUDE, initial_condition, reference_speed
 from .prepare import (
     NumericalFailure,
     check_speed,
@@ -38,22 +38,21 @@ from .resources import run_memory
 
 __all__ = [
     "BISECTION_TOLERANCE",
+    "Runner",
     "CHECKED_RTOL",
     "RESOLVED_AMPLITUDE",
     "SemiActiveFlutter",
     "SimulationReport",
+    "check_run_memory",
     "growth_rates",
     "initial_state",
+    "run_options",
     "semi_active_flutter",
     "simulate",
 ]
 
 BISECTION_TOLERANCE = 0.05
 """m/s: the semi-active flutter speed is bracketed to this width (docs/conventions.md §8)."""
-
-RESOLVED_AMPLITUDE = 1e4
-"""The initial state's largest entry must exceed simulation.atol this many times: below
-that the solver's error control is absolute, and a verdict measures round-off."""
 
 CHECKED_RTOL = 1e-6
 """Runs at a looser simulation.rtol (or an atol looser than CHECKED_RTOL times the initial
@@ -82,7 +81,7 @@ def _check_duration(duration, sample_rate) -> tuple[float, float]:
     return float(duration), float(sample_rate)
 
 
-def _options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
+def run_options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
     sim = cfg.simulation
     duration, sample_rate = _check_duration(
         sim.duration if duration is None else duration,
@@ -101,7 +100,7 @@ def _samples(options: RunOptions) -> int:
     return int(round(options.duration * options.sample_rate)) + 1
 
 
-def _check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, states: bool):
+def check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, states: bool):
     """The memory estimate of ``members`` runs side by side, before any is traced: a run
     that keeps its histories (``states``) keeps every state, command and moment at each
     sample; a grid of runs keeps only the energy (run_energy)."""
@@ -122,54 +121,14 @@ def _check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, st
 
 
 @host_only
-def reference_speed(cfg: Config) -> tuple[float, bool]:
-    """(speed, found): the uncontrolled flutter speed of ``cfg`` (m/s), or its
-    ``flutter.speed_max`` where it does not flutter in its range."""
-    base = flutter(cfg)
-    if base.found:
-        return base.flutter_speed_m_s, True
-    return float(cfg.flutter.speed_max), False
-
-
-@eqx.filter_jit
-def _initial(parameters, speed, aileron):
-    return programs.initial_state(programs.uncontrolled_plant(parameters), speed, aileron)
-
-
-@host_only
 def initial_state(cfg: Config, speed: float | None = None) -> np.ndarray:
-    """The initial plant state of every run (docs/conventions.md §8): the critical
-    eigenvector of the uncontrolled wing at ``speed`` (default: its flutter speed, see
-    :func:`reference_speed`), scaled to ``simulation.initial_aileron_deg`` of tip aileron."""
-    if speed is None:
-        speed, _ = reference_speed(cfg)
-    aileron = np.deg2rad(cfg.simulation.initial_aileron_deg)
-    x0 = np.asarray(
-        _initial(programs.as_arrays(cfg.parameters), np.float64(speed), np.float64(aileron))
-    )
-    if not np.all(np.isfinite(x0)):
-        raise ValueError(
-            "simulation.initial_aileron_deg: the critical mode does not move the tip aileron, "
-            "so the initial condition cannot be scaled by it"
-        )
-    _check_resolved(cfg, x0)
-    return x0
-
-
-def _check_resolved(cfg: Config, x0: np.ndarray) -> None:
-    sim = cfg.simulation
-    size = float(np.max(np.abs(x0)))
-    if not size > RESOLVED_AMPLITUDE * sim.atol:
-        deg = sim.initial_aileron_deg
-        need = RESOLVED_AMPLITUDE * sim.atol / size * abs(deg) if size > 0 else math.inf
-        raise ValueError(
-            f"simulation.initial_aileron_deg = {deg!r} with simulation.atol = {sim.atol!r}: "
-            f"the run would have nothing to measure; its largest initial state ({size:.3g}) "
-            "must exceed "
-            f"{RESOLVED_AMPLITUDE:g} x simulation.atol"
-            + (f", i.e. |initial_aileron_deg| > {need:.3g}" if math.isfinite(need) else "")
-            + ", or lower simulation.atol"
-        )
+    """The initial plant state of a run of ``cfg`` at ``speed`` (m/s; needed only when
+    ``simulation.initial_mode`` is "at-speed"), docs/conventions.md §8: see
+    :class:`.initial_condition.InitialCondition`."""
+    initial = initial_condition(cfg)
+    if initial.mode == "at-speed" and speed is None:
+        raise ValueError("speed: needed, since simulation.initial_mode is 'at-speed'")
+    return initial.states([0.0 if speed is None else speed])[0][0]
 
 
 _closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
@@ -184,8 +143,11 @@ class SimulationReport:
     control: str
     speed_m_s: float
     growth_rate_per_s: float | None
-    """d ln E / dt of the structural-energy envelope over the last half (per energy; twice
-    the amplitude's rate); +inf when the run diverged past 100 times its initial energy."""
+    """d ln E / dt of the structural-energy envelope over ``growth_window_s`` (per energy;
+    twice the amplitude's rate), diverged runs included (measured up to the stop); +inf
+    (None in JSON) only for a run that diverged too early to hold two samples."""
+    growth_window_s: tuple[float, float]
+    """(start, end) s: the last half of the run, up to the stop for a diverged run."""
     verdict: str
     """"decaying", "at rest" (decaying: the energy no longer changes, whatever the sign of
     a round-off growth rate), "not decaying" or "diverged" (docs/conventions.md §8)."""
@@ -195,6 +157,14 @@ class SimulationReport:
     peak_tip_aileron_deg: float
     peak_damper_force_n: list
     """Largest |hinge moment| / r_D per damper (N): the force of a damper on the lever arm."""
+    initial_mode: str
+    """``simulation.initial_mode``."""
+    initial_condition: str
+    """Which eigenvector, how large (:meth:`.InitialCondition.describe`)."""
+    initial_energy_j: float
+    """Structural energy of the initial state, J."""
+    initial_aileron_deg: float
+    """Tip aileron deflection of the initial state, deg."""
     solver_steps: int
     solver_status: str
     convergence: str
@@ -221,7 +191,8 @@ def _verdict(history: History) -> str:
 
 def _needs_check(cfg: Config, x0) -> bool:
     sim = cfg.simulation
-    return sim.rtol > CHECKED_RTOL or sim.atol > CHECKED_RTOL * float(np.max(np.abs(x0)))
+    smallest = float(np.min(np.max(np.abs(np.atleast_2d(x0)), axis=-1)))  # member by member
+    return sim.rtol > CHECKED_RTOL or sim.atol > CHECKED_RTOL * smallest
 
 
 def _unresolved(cfg: Config, speeds: str) -> NumericalFailure:
@@ -247,13 +218,15 @@ def simulate(
     FloatingPointError when the solver fails (its step limit or a non-finite state)."""
     scheme = resolve_scheme(cfg, control, linear=False)
     speed = check_speed(speed)
-    options = _options(cfg, duration, sample_rate)
-    need = _check_run_memory(cfg, scheme, options, 1, states=True)
-    x0 = initial_state(cfg)
+    options = run_options(cfg, duration, sample_rate)
+    need = check_run_memory(cfg, scheme, options, 1, states=True)
+    initial = initial_condition(cfg)
+    (x0,), (e0,) = initial.states([speed])
     if progress:
         progress(
             f"simulate: {scheme.name} at {speed:g} m/s, {options.duration:g} s, "
-            f"{_samples(options)} samples (about {size_text(need)})"
+            f"{_samples(options)} samples (about {size_text(need)}); from the "
+            f"{initial.describe()}, E0 = {e0:.4g} J"
         )
     parameters = programs.as_arrays(cfg.parameters)
     history, rate = _closed_loop_run(
@@ -285,12 +258,17 @@ def simulate(
         control=scheme.name,
         speed_m_s=speed,
         growth_rate_per_s=float(rate),
+        growth_window_s=tuple(float(x) for x in growth_window(history)),
         verdict=verdict,
         diverged=bool(history.diverged_segment > 0),
         peak_tip_plunge_m=float(np.abs(history.tip[:, 0]).max()),
         peak_tip_pitch_deg=float(np.rad2deg(np.abs(history.tip[:, 1]).max())),
         peak_tip_aileron_deg=float(np.rad2deg(np.abs(history.tip[:, 2]).max())),
         peak_damper_force_n=(np.abs(history.moment).max(axis=0) / lever).tolist(),
+        initial_mode=initial.mode,
+        initial_condition=initial.describe(),
+        initial_energy_j=float(e0),
+        initial_aileron_deg=float(np.rad2deg(history.tip[0, 2])),
         solver_steps=int(history.steps),
         solver_status=_SOLVER_STATUS[Status(int(history.status))],
         convergence=convergence,
@@ -302,33 +280,45 @@ _SOLVER_STATUS = {Status.FOUND: "successful", Status.DIVERGED: "diverged (stoppe
 """The ``solver_status`` a report gives (a failed run raises instead)."""
 
 
-class _Runner:
-    """speeds -> (growth rates, decaying) of ``cfg`` closed by ``scheme``: the initial
-    state and the settings resolved once, so that a bisection pays only for its runs."""
+class Runner:
+    """(speeds, sizes) -> growth rates, verdicts, windows and initial energies of ``cfg``
+    closed by ``scheme``: the initial condition and the settings resolved once, so that a
+    bisection pays only for its runs. ``sizes`` (deg or J, default the configured size)
+    go with the speeds, member by member."""
 
     def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None):
         self.cfg, self.scheme, self.options = cfg, scheme, options
         self.parameters = programs.as_arrays(cfg.parameters)
-        self.x0 = initial_state(cfg, reference)
-        self.checked = _needs_check(cfg, self.x0)
+        self.initial = initial_condition(cfg, reference)
+        self.checked = False
 
-    def __call__(self, speeds, tight: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, speeds, sizes=None, tight: bool = False) -> dict[str, np.ndarray]:
         speeds = float_vector("speeds", speeds, "m/s")
         for u in speeds:
             check_speed(float(u), "speeds")
+        x0, e0 = self.initial.states(speeds, sizes)
+        self.checked = self.checked or _needs_check(self.cfg, x0)
         options = _tighter(self.options) if tight else self.options
-        _check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
-        rates, decays, _ = _growth_rates(
-            self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(self.x0), options
+        check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
+        rates, decays, status, windows = jax.device_get(
+            _growth_rates(
+                self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(x0), options
+            )
         )
-        return np.asarray(rates), np.asarray(decays)
+        return {
+            "rates": np.asarray(rates),
+            "decays": np.asarray(decays),
+            "status": np.asarray(status),
+            "windows": np.asarray(windows),
+            "energies": e0,
+        }
 
-    def confirm(self, speeds, decays) -> None:
+    def confirm(self, speeds, decays, sizes=None) -> None:
         """The convergence check of loose tolerances (CHECKED_RTOL): the verdicts at
         ``speeds`` rerun tighter must equal ``decays``."""
         if not self.checked:
             return
-        _, tight = self(speeds, tight=True)
+        tight = self(speeds, sizes, tight=True)["decays"]
         changed = [u for u, a, b in zip(speeds, decays, tight, strict=True) if a != b]
         if changed:
             raise _unresolved(self.cfg, ", ".join(f"{u:.4g}" for u in changed))
@@ -341,7 +331,7 @@ def growth_rates(cfg: Config, speeds, control="none", *, duration=None) -> np.nd
     :func:`semi_active_flutter` and :func:`simulate` give the verdict.)"""
     speeds = float_vector("speeds", speeds, "m/s")  # before the loop is built
     scheme = resolve_scheme(cfg, control, linear=False)
-    return _Runner(cfg, scheme, _options(cfg, duration))(speeds)[0]
+    return Runner(cfg, scheme, run_options(cfg, duration))(speeds)["rates"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -369,22 +359,24 @@ def semi_active_flutter(
     speeds where that happened. At loose tolerances (CHECKED_RTOL) the verdicts that
     decide the answer are rerun tighter and must agree (NumericalFailure otherwise)."""
     scheme = resolve_scheme(cfg, control, linear=False)
-    options = _options(cfg)
-    _check_run_memory(cfg, scheme, options, n_grid, states=False)
+    options = run_options(cfg)
+    check_run_memory(cfg, scheme, options, n_grid, states=False)
     reference, found = reference_speed(cfg)  # the one uncontrolled search of this call
     ref = reference if found else reference / 2.5
     speed_min = 0.8 * ref if speed_min is None else speed_min
     speed_max = 2.5 * ref if speed_max is None else speed_max
     lo, hi = check_speed_range(speed_min, speed_max)
     grid = np.linspace(lo, hi, n_grid)
-    growth = _Runner(cfg, scheme, options, reference)
+    growth = Runner(cfg, scheme, options, reference)
+    growth.initial.states(grid)  # an initial state it cannot use is refused before any run
     if progress:
         halvings = math.ceil(math.log2((hi - lo) / (n_grid - 1) / BISECTION_TOLERANCE))
         progress(
             f"{scheme.name}: {n_grid} runs of {options.duration:g} s on [{lo:.3g}, {hi:.3g}] "
             f"m/s, then about {max(halvings, 0)} bisection runs"
         )
-    rates, decays = growth(grid)
+    first = growth(grid)
+    rates, decays = first["rates"], first["decays"]
     grows = ~decays  # a failed run (NaN) counts as not decaying, conservatively
 
     def unfound(reason: str, deciding) -> SemiActiveFlutter:
@@ -404,7 +396,8 @@ def semi_active_flutter(
         progress(f"{scheme.name}: bisecting [{a:.4g}, {b:.4g}] m/s to {BISECTION_TOLERANCE} m/s")
     while b - a > BISECTION_TOLERANCE:
         mid = 0.5 * (a + b)
-        r, d = (x[0] for x in growth(mid))
+        step = growth([mid])
+        r, d = step["rates"][0], step["decays"][0]
         if np.isnan(r):
             failed.append(mid)
         if progress:

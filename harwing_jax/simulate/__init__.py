@@ -9,8 +9,10 @@ from .run import EnergyTrace as EnergyTrace
 from .run import History as History
 from .run import at_rest as at_rest
 from .run import decaying as decaying
+from .run import end_index as end_index
 from .run import energy_growth_rate as energy_growth_rate
 from .run import growth_rate as growth_rate
+from .run import growth_window as growth_window
 from .run import replace_controller as replace_controller
 from .run import run as run
 from .run import run_energy as run_energy

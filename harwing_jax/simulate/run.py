@@ -38,8 +38,10 @@ __all__ = [
     "History",
     "at_rest",
     "decaying",
+    "end_index",
     "energy_growth_rate",
     "growth_rate",
+    "growth_window",
     "replace_controller",
     "run",
     "run_energy",
@@ -269,10 +271,28 @@ def _history(loop: ClosedLoop, speed, t, ys, energy, steps, fail_at, diverged_at
     )
 
 
+def end_index(history: History | EnergyTrace) -> Int[Array, ""]:
+    """Index of the last sample that belongs to the run: the last one, or the sample at
+    which a diverged run stopped (the states after it are held, not computed)."""
+    last = history.energy.shape[0] - 1
+    return jnp.where(history.diverged_segment > 0, history.diverged_segment, last)
+
+
+def growth_window(history: History | EnergyTrace) -> tuple[Float[Array, ""], Float[Array, ""]]:
+    """(start, end) in s of the window the growth rate is measured over: the last half of
+    the run, up to the stop for a diverged run."""
+    end = end_index(history)
+    return history.t[(end + 1) // 2], history.t[end]
+
+
 def growth_rate(history: History | EnergyTrace) -> Float[Array, ""]:
-    """:func:`energy_growth_rate` of a run; +inf if it diverged, NaN if it failed."""
-    rate = energy_growth_rate(history.t, history.energy)
-    rate = jnp.where(history.diverged_segment > 0, jnp.inf, rate)
+    """:func:`energy_growth_rate` of a run, over :func:`growth_window` (a diverged run is
+    measured up to its stop); NaN if the solver failed, +inf if a diverged run stopped too
+    early to hold two samples in its window."""
+    end = end_index(history)
+    diverged = history.diverged_segment > 0
+    rate = energy_growth_rate(history.t, history.energy, end, jnp.where(diverged, 2, 3))
+    rate = jnp.where(diverged & ((end + 1) // 2 >= end), jnp.inf, rate)
     return jnp.where(history.failed_segment > 0, jnp.nan, rate)
 
 
@@ -292,25 +312,36 @@ def decaying(history: History | EnergyTrace) -> Bool[Array, ""]:
     return ran & ((growth_rate(history) < 0) | at_rest(history.energy))
 
 
-def energy_growth_rate(t: Float[Array, " n"], energy: Float[Array, " n"]) -> Float[Array, ""]:
-    """Growth rate (1/s) of the structural-energy envelope over the last half of a run:
-    d ln E / dt, twice the amplitude's growth rate.
+def energy_growth_rate(
+    t: Float[Array, " n"],
+    energy: Float[Array, " n"],
+    end: Int[Array, ""] | int | None = None,
+    min_peaks: Int[Array, ""] | int = 3,
+) -> Float[Array, ""]:
+    """Growth rate (1/s) of the structural-energy envelope over the last half of a run
+    (samples (end + 1) // 2 to ``end``, default the last): d ln E / dt, twice the
+    amplitude's growth rate.
 
-    The envelope is the energy's local maxima there when it has at least three (the energy
-    of a flutter mode ripples at twice its frequency); otherwise, a monotone energy, the
-    energy itself. Either way a least-squares line through ln E against t.
+    The envelope is the energy's local maxima there when it has at least ``min_peaks``
+    (the energy of a flutter mode ripples at twice its frequency); otherwise, a monotone
+    energy, the energy itself. Either way a least-squares line through ln E against t.
+    The window is a mask rather than a slice so that ``end`` may be traced (the stop of a
+    diverged run differs from member to member of a batch).
     """
     n = t.shape[0]
-    half = n // 2
-    tt, ee = t[half:], energy[half:]
-    logE = jnp.log(jnp.maximum(ee, jnp.finfo(ee.dtype).tiny))
-    interior = (ee[1:-1] > ee[:-2]) & (ee[1:-1] >= ee[2:])
-    peaks = jnp.concatenate([jnp.array([False]), interior, jnp.array([False])])
-    use = jnp.where(jnp.sum(peaks) >= 3, peaks, jnp.ones_like(peaks))
-    w = use.astype(tt.dtype)
-    tm = jnp.sum(w * tt) / jnp.sum(w)
+    end = n - 1 if end is None else end
+    start = (end + 1) // 2
+    i = jnp.arange(n)
+    window = (i >= start) & (i <= end)
+    logE = jnp.log(jnp.maximum(energy, jnp.finfo(energy.dtype).tiny))
+    before = jnp.concatenate([energy[:1], energy[:-1]])
+    after = jnp.concatenate([energy[1:], energy[-1:]])
+    peaks = (i > start) & (i < end) & (energy > before) & (energy >= after)
+    use = jnp.where(jnp.sum(peaks) >= min_peaks, peaks, window)
+    w = use.astype(t.dtype)
+    tm = jnp.sum(w * t) / jnp.sum(w)
     lm = jnp.sum(w * logE) / jnp.sum(w)
-    return jnp.sum(w * (tt - tm) * (logE - lm)) / jnp.sum(w * (tt - tm) ** 2)
+    return jnp.sum(w * (t - tm) * (logE - lm)) / jnp.sum(w * (t - tm) ** 2)
 
 
 def replace_controller(loop: ClosedLoop, speed) -> ClosedLoop:

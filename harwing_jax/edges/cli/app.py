@@ -19,7 +19,7 @@ import sys
 import threading
 import time
 
-from . import analyses, design, jobs, runs
+from . import analyses, design, jobs, runs, stability
 from .common import EXIT_INTERRUPTED, EXPECTED_ERRORS, Parser, exit_code, progress, with_flags
 
 __all__ = ["COMMANDS", "build_parser", "entry", "main"]
@@ -37,12 +37,19 @@ def build_parser() -> Parser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     analyses.add_parsers(sub, SCHEME_NAMES)
     runs.add_parsers(sub, SCHEME_NAMES)
+    stability.add_parsers(sub, SCHEME_NAMES)
     design.add_parsers(sub)
     jobs.add_parsers(sub)
     return parser
 
 
-COMMANDS = {**analyses.COMMANDS, **runs.COMMANDS, **design.COMMANDS, **jobs.COMMANDS}
+COMMANDS = {
+    **analyses.COMMANDS,
+    **runs.COMMANDS,
+    **stability.COMMANDS,
+    **design.COMMANDS,
+    **jobs.COMMANDS,
+}
 
 
 def _human(command: str, result: dict) -> str:

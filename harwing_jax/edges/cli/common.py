@@ -66,6 +66,8 @@ FLAGS = {
     "starts": "--starts",
     "steps": "--steps",
     "method": "--method",
+    "amplitudes": "--amplitudes",
+    "energies": "--energies",
 }
 """A dotted key is named wherever it appears; an argument name (no dot: ``speed``, ``out``)
 only where a message starts with it, since the same word also occurs in prose. Where two

@@ -9,7 +9,7 @@ import numpy as np
 from ...config.validation import SPEED_HIGHEST, SPEED_LOWEST
 from ...rules import quoted, shorten
 
-__all__ = ["MAX_POINTS", "sweep_speeds", "vary_values"]
+__all__ = ["MAP_POINTS", "MAX_POINTS", "map_speeds", "sweep_speeds", "vary_values"]
 
 MAX_POINTS = 100_000
 """The most values a ``--vary`` study or speeds a ``--speeds`` grid may have."""
@@ -80,4 +80,26 @@ def sweep_speeds(args, cfg):
             raise ValueError(
                 f"--speeds: MIN = 0 is invalid for --control {args.control}: {reason}"
             )
+    return lo, hi, n
+
+
+MAP_POINTS = 1000
+"""The most speeds of a stability map's grid."""
+
+
+def map_speeds(args) -> tuple[float, float, int]:
+    """MIN, MAX and N of a stability map's ``--speeds``: 0 < MIN < MAX <= SPEED_HIGHEST,
+    2 <= N <= MAP_POINTS (every point is a time-domain run per amplitude)."""
+    lo, hi, n = args.speeds
+    try:
+        lo, hi = float(lo), float(hi)
+    except ValueError:
+        raise ValueError("--speeds: MIN and MAX must be numbers (m/s)") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi <= SPEED_HIGHEST):
+        raise ValueError(
+            f"--speeds: need finite 0 < MIN < MAX <= {SPEED_HIGHEST:g} (m/s), got {lo} {hi}"
+        )
+    n = _count("--speeds", n, 2)
+    if n > MAP_POINTS:
+        raise ValueError(f"--speeds: N = {n} is invalid: must be an integer in [2, {MAP_POINTS}]")
     return lo, hi, n

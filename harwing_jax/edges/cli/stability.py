@@ -1,0 +1,136 @@
+"""``harwing stability-map``: growth rates over (speed, initial amplitude) and the boundary
+curve of each scheme."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .common import add_common, design, load, progress, write
+from .ranges import map_speeds
+
+__all__ = ["COMMANDS", "add_parsers", "cmd_stability_map"]
+
+DEFAULT_AMPLITUDES = "1,3,10,20"
+"""deg: the sizes of the README's sensitivity table, the paper's 10 among them."""
+
+
+def add_parsers(sub, scheme_names) -> None:
+    p = sub.add_parser(
+        "stability-map",
+        help="growth rate over (speed, initial amplitude) and the boundary of each scheme",
+        description="Runs the closed loop from the critical eigenvector "
+        "(simulation.initial_mode) scaled to each initial amplitude (or energy) at each "
+        "speed, all runs of a scheme batched, and narrows per amplitude the lowest speed "
+        "whose run does not decay to 0.05 m/s (docs/conventions.md §8). JSON: speeds_m_s, "
+        "amplitudes_deg (or energies_j), growth_rate_per_s (one row per amplitude), "
+        "boundary_m_s (per amplitude, null if none in range), initial_energy_j; the first "
+        "scheme's map at the top level, every scheme's under maps. --out adds "
+        "stability_map.png (the boundaries; the linear none and passive as vertical lines), "
+        "growth_<scheme>.png and arrays.npz.",
+    )
+    add_common(p)
+    p.add_argument(
+        "--control",
+        required=True,
+        help="a scheme, or several separated by commas (any of " + ", ".join(scheme_names) + ")",
+    )
+    p.add_argument(
+        "--speeds",
+        nargs=3,
+        metavar=("MIN", "MAX", "N"),
+        help="speed grid, m/s (default: 0.8 to 2.8 times the uncontrolled flutter speed, "
+        "13 speeds)",
+    )
+    sizes = p.add_mutually_exclusive_group()
+    sizes.add_argument(
+        "--amplitudes",
+        default=None,
+        help="initial tip aileron amplitudes, deg, comma-separated "
+        f"(default {DEFAULT_AMPLITUDES})",
+    )
+    sizes.add_argument(
+        "--energies", default=None, help="initial structural energies, J, comma-separated"
+    )
+
+
+def _controls(text: str, names) -> list[str]:
+    controls = [c.strip() for c in str(text).split(",") if c.strip()]
+    if not controls:
+        raise ValueError("--control: name at least one scheme")
+    for c in controls:
+        if c not in names:
+            raise ValueError(f"--control: unknown scheme {c!r}; allowed: {', '.join(names)}")
+    if len(set(controls)) != len(controls):
+        raise ValueError("--control: a scheme is named twice")
+    return controls
+
+
+def _numbers(flag: str, text: str) -> list[float]:
+    try:
+        return [float(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{flag}: expected numbers separated by commas, got {text!r}") from None
+
+
+def cmd_stability_map(args) -> dict:
+    from ...control import SCHEME_NAMES
+    from ...services.api import flutter
+    from ...services.initial_condition import initial_condition, reference_speed
+    from ...services.stability_map import check_sizes, stability_map
+
+    cfg = load(args)
+    controls = _controls(args.control, SCHEME_NAMES)
+    by = "energy" if args.energies is not None else "aileron"
+    flag = "--energies" if by == "energy" else "--amplitudes"
+    text = args.energies if by == "energy" else (args.amplitudes or DEFAULT_AMPLITUDES)
+    sizes = check_sizes(_numbers(flag, text), by).tolist()
+    reference, _ = reference_speed(cfg)
+    if args.speeds is None:
+        speeds = np.linspace(0.8 * reference, 2.8 * reference, 13)
+    else:
+        speeds = np.linspace(*map_speeds(args))
+    maps = [stability_map(cfg, c, speeds, sizes, by=by, progress=progress) for c in controls]
+    linear = {}
+    for name in ("none", "passive"):
+        rep = flutter(cfg, name)
+        linear[name] = rep.flutter_speed_m_s if rep.found else None
+    first = maps[0].to_dict()
+    result = {
+        "preset": cfg.name,
+        **first,
+        "initial_condition": initial_condition(cfg, reference).describe().split(", ")[0],
+        "criterion": "boundary_m_s: the lowest speed whose run does not decay (its "
+        "structural-energy envelope does not fall and it has not come to rest), to 0.05 m/s; "
+        "docs/conventions.md §8",
+        "linear_flutter_m_s": linear,
+        "maps": [m.to_dict() for m in maps],
+        **design(cfg),
+    }
+    for m in maps:
+        shown = ", ".join(
+            f"{s:g}: {'none' if b is None else f'{b:.2f}'}"
+            for s, b in zip(m.sizes, m.boundary_m_s, strict=True)
+        )
+        progress(f"{m.control} boundary (m/s) per {'deg' if by == 'aileron' else 'J'}: {shown}")
+    if args.out:
+        from ..plots_stability import save_stability_figures
+
+        figures = save_stability_figures(
+            args.out, [dataclasses.asdict(m) for m in maps], linear, title=cfg.name
+        )
+        result["figures"] = [f.name for f in figures]
+        arrays = {"speeds_m_s": speeds, "sizes": np.asarray(sizes)}
+        for m in maps:
+            key = m.control.replace("-", "_")
+            arrays[f"growth_rate_per_s_{key}"] = np.asarray(m.growth_rate_per_s)
+            arrays[f"boundary_m_s_{key}"] = np.array(
+                [np.nan if b is None else b for b in m.boundary_m_s]
+            )
+            arrays[f"initial_energy_j_{key}"] = np.asarray(m.initial_energy_j)
+        write(args.out, cfg, result, **arrays)
+    return result
+
+
+COMMANDS = {"stability-map": cmd_stability_map}

@@ -1,0 +1,76 @@
+"""The stability-map stage of ``harwing reproduce``: the boundary over initial amplitude of
+the semi-active schemes, and the paper's 10 degrees under both eigenvector readings."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import numpy as np
+
+from ..params import Config
+
+__all__ = ["AMPLITUDES", "SPEEDS", "stage_maps"]
+
+SCHEMES = ("clipped", "mr-off", "mr-on")
+AMPLITUDES = (1.0, 3.0, 10.0, 20.0)
+"""deg of initial tip aileron; 10 is the paper's Fig. 4."""
+SPEEDS = (10.0, 34.0, 13)
+"""m/s: MIN, MAX, N of the map's grid (2 m/s apart; each boundary then narrowed)."""
+
+
+def _cell(b) -> str:
+    return "none" if b is None else f"{b:.2f}"
+
+
+def stage_maps(cfg: Config, out: pathlib.Path, progress):
+    """(results, figures, markdown): the maps of SCHEMES under ``cfg``'s reading, and the
+    boundary at 10 deg under the other reading."""
+    from ..services.api import flutter
+    from ..services.stability_map import stability_map
+    from .plots_stability import save_stability_figures
+
+    speeds = np.linspace(*SPEEDS)
+    maps = {}
+    for name in SCHEMES:
+        progress(f"stability map of {name} over {len(AMPLITUDES)} amplitudes")
+        maps[name] = stability_map(cfg, name, speeds, list(AMPLITUDES), progress=progress)
+    mode = cfg.simulation.initial_mode
+    other = "at-speed" if mode == "at-flutter-speed" else "at-flutter-speed"
+    other_cfg = dataclasses.replace(
+        cfg, simulation=dataclasses.replace(cfg.simulation, initial_mode=other)
+    )
+    at_ten = {}
+    for name in SCHEMES:
+        progress(f"{name} at 10 deg, eigenvector {other}")
+        at_ten[name] = stability_map(other_cfg, name, speeds, [10.0], progress=progress)
+    linear = {}
+    for name in ("none", "passive"):
+        rep = flutter(cfg, name)
+        linear[name] = rep.flutter_speed_m_s if rep.found else None
+    figs = save_stability_figures(
+        out / "stability", [dataclasses.asdict(m) for m in maps.values()], linear, title=cfg.name
+    )
+    head = "| scheme | " + " | ".join(f"{a:g} deg" for a in AMPLITUDES)
+    lines = [
+        f"## Stability boundary over the initial amplitude (eigenvector {mode})",
+        "",
+        "The lowest speed (m/s) whose run does not decay, per initial tip aileron amplitude; "
+        f"at 10 deg with the eigenvector {other}: the last column.",
+        "",
+        head + f" | 10 deg, {other} |",
+        "|---|" + "---|" * (len(AMPLITUDES) + 1),
+    ]
+    for name, m in maps.items():
+        cells = " | ".join(_cell(b) for b in m.boundary_m_s)
+        lines.append(f"| {name} | {cells} | {_cell(at_ten[name].boundary_m_s[0])} |")
+    lines.append("")
+    results = {
+        "initial_mode": mode,
+        "maps": {k: m.to_dict() for k, m in maps.items()},
+        f"at_10_deg_{other.replace('-', '_')}": {
+            k: m.boundary_m_s[0] for k, m in at_ten.items()
+        },
+        "linear_flutter_m_s": linear,
+    }
+    return results, figs, "\n".join(lines) + "\n"

@@ -1,0 +1,248 @@
+"""The stability map of a closed loop: growth rates over (speed, initial size), and per size
+the boundary speed where runs stop decaying (docs/conventions.md §8).
+
+A friction device (the MR damper) makes stability depend on how large the motion is, so
+one flutter speed is one point of a curve. The members of the map, every (size, speed)
+pair, run side by side in chunks of one compiled shape; then the brackets of all sizes are
+narrowed together, several points each per batched call, to the semi-active search's
+tolerance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..params import Config
+from ..rules import float_vector
+from .prepare import check_speeds, host_only, resolve_scheme
+from .timedomain import BISECTION_TOLERANCE, Runner, check_run_memory, run_options
+
+__all__ = ["CHUNK", "StabilityMap", "check_sizes", "stability_map"]
+
+CHUNK = 32
+"""Runs per batched call of the map's grid (the last chunk padded): one compiled shape
+whatever the grid, and progress between chunks."""
+
+MAX_RUNS = 20_000
+"""Most runs one map may ask for (grid and refinement together)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StabilityMap:
+    """One scheme's map. Rows are sizes (amplitudes or energies), columns speeds."""
+
+    control: str
+    initial_mode: str
+    by: str
+    """"aileron" (sizes in deg of tip aileron) or "energy" (sizes in J)."""
+    sizes: list
+    speeds_m_s: list
+    growth_rate_per_s: list
+    """Rows x speeds, 1/s: d ln E/dt over each run's growth window; NaN where the solver
+    failed, +inf where a run diverged too early to measure."""
+    decaying: list
+    """Rows x speeds: the verdict of each run (docs/conventions.md §8)."""
+    initial_energy_j: list
+    """Rows x speeds: the structural energy each run starts with, J."""
+    boundary_m_s: list
+    """Per row: the lowest speed (to BISECTION_TOLERANCE) whose run does not decay; None
+    if none in range (or the lowest speed already does not decay: see ``reason``)."""
+    bracket_m_s: list
+    reason: list
+    """Per row: "found", "decaying at every speed mapped" or "not decaying at the lowest
+    speed mapped", and where the solver failed."""
+    runs: int
+
+    def to_dict(self) -> dict:
+        def finite(rows):
+            return [[float(g) if math.isfinite(g) else None for g in row] for row in rows]
+
+        key = "amplitudes_deg" if self.by == "aileron" else "energies_j"
+        return {
+            "control": self.control,
+            "initial_mode": self.initial_mode,
+            key: self.sizes,
+            "speeds_m_s": self.speeds_m_s,
+            "growth_rate_per_s": finite(self.growth_rate_per_s),
+            "decaying": self.decaying,
+            "initial_energy_j": self.initial_energy_j,
+            "boundary_m_s": self.boundary_m_s,
+            "bracket_m_s": self.bracket_m_s,
+            "reason": self.reason,
+            "runs": self.runs,
+        }
+
+
+def check_sizes(values, by: str) -> np.ndarray:
+    """Initial amplitudes (deg of tip aileron, 0 < a < 90) or energies (J, > 0): ValueError
+    naming --amplitudes or --energies."""
+    name, unit = ("amplitudes", "deg") if by == "aileron" else ("energies", "J")
+    sizes = float_vector(name, values, unit)
+    if sizes.shape[0] < 1 or sizes.shape[0] > 64:
+        raise ValueError(f"{name}: give between 1 and 64 values, got {sizes.shape[0]}")
+    if not np.all(np.isfinite(sizes)):
+        raise ValueError(f"{name}: every value must be a finite number ({unit})")
+    if by == "aileron" and not np.all((sizes > 0) & (sizes < 90)):
+        raise ValueError("amplitudes: every amplitude must satisfy 0 < value < 90 (deg)")
+    if by == "energy" and not np.all((sizes > 0) & (sizes <= 1e9)):
+        raise ValueError("energies: every energy must satisfy 0 < value <= 1e9 (J)")
+    return sizes
+
+
+def _halvings(speeds: np.ndarray) -> int:
+    widest = float(np.max(np.diff(speeds)))
+    return max(0, math.ceil(math.log2(widest / BISECTION_TOLERANCE)))
+
+
+@host_only
+def stability_map(
+    cfg: Config,
+    control,
+    speeds,
+    sizes,
+    *,
+    by: str = "aileron",
+    chunk: int = CHUNK,
+    progress=None,
+) -> StabilityMap:
+    """The growth rate of runs of ``cfg`` closed by ``control`` at every (size, speed)
+    pair, and per size the boundary speed: the first grid interval where the runs stop decaying,
+    narrowed to BISECTION_TOLERANCE by k-section (the lowest point that does not decay,
+    each step).
+
+    ``speeds``: increasing speeds (m/s); ``sizes``: initial tip aileron amplitudes in deg
+    (``by="aileron"``) or structural energies in J (``by="energy"``); the eigenvector is
+    ``simulation.initial_mode``'s. The same verdict as :func:`.timedomain.semi_active_flutter`
+    (a failed run counts as not decaying; loose tolerances are checked by a rerun).
+    ``chunk``: runs per batched call (a new value compiles anew)."""
+    scheme = resolve_scheme(cfg, control, linear=False)
+    if by not in ("aileron", "energy"):
+        raise ValueError(f"by = {by!r} is invalid: must be 'aileron' or 'energy'")
+    speeds = check_speeds(speeds, positive_because="a run needs a speed > 0")
+    if not np.all(np.diff(speeds) > 0):
+        raise ValueError("speeds: must increase")
+    sizes = check_sizes(sizes, by)
+    options = run_options(cfg)
+    n_rows, n_speeds = sizes.shape[0], speeds.shape[0]
+    halvings = _halvings(speeds)
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or not 1 <= chunk <= 1024:
+        raise ValueError(f"chunk = {chunk!r} is invalid: must be an integer in [1, 1024]")
+    total = n_rows * n_speeds + max(n_rows, chunk) * halvings  # at most
+    if total > MAX_RUNS:
+        raise ValueError(
+            f"speeds, {'amplitudes' if by == 'aileron' else 'energies'}: the map would take "
+            f"{total} runs, more than {MAX_RUNS}; map fewer points"
+        )
+    check_run_memory(cfg, scheme, options, chunk, states=False)
+    sized = _sized(cfg, by)
+    runner = Runner(sized, scheme, options)
+    row, col = np.divmod(np.arange(n_rows * n_speeds), n_speeds)
+    runner.initial.states(speeds[col], sizes[row])  # a size it cannot use: refused first
+    say = progress or (lambda _: None)
+    say(
+        f"stability-map: {scheme.name}, {n_rows} x {n_speeds} runs of {options.duration:g} s "
+        f"from the {runner.initial.describe().split(', ')[0]}, then each boundary refined to "
+        f"{BISECTION_TOLERANCE} m/s"
+    )
+
+    grid = _chunked(runner, speeds[col], sizes[row], chunk, say, scheme.name)
+    rates = grid["rates"].reshape(n_rows, n_speeds)
+    decays = grid["decays"].reshape(n_rows, n_speeds)
+    failed = [list(speeds[np.isnan(rates[i])]) for i in range(n_rows)]
+
+    grows = ~decays  # a failed run counts as not decaying, conservatively
+    first = np.where(grows.any(axis=1), np.argmax(grows, axis=1), -1)
+    live = np.flatnonzero(first > 0)
+    lo = np.where(first > 0, speeds[np.maximum(first - 1, 0)], np.nan)
+    hi = np.where(first > 0, speeds[np.maximum(first, 0)], np.nan)
+    refine_runs, step = 0, 0
+    while True:
+        open_ = [int(i) for i in live if hi[i] - lo[i] > BISECTION_TOLERANCE]
+        if not open_:
+            break
+        # Several points per bracket (a k-section) fill the compiled chunk that a bisection
+        # of a few rows would leave mostly empty: about two steps instead of six.
+        k = max(1, chunk // len(open_))
+        frac = np.arange(1, k + 1) / (k + 1)
+        pts = np.concatenate([lo[i] + frac * (hi[i] - lo[i]) for i in open_])
+        rows = np.repeat(open_, k)
+        out = _chunked(runner, pts, sizes[rows], chunk, lambda _: None, scheme.name)
+        refine_runs += pts.shape[0]
+        step += 1
+        for j, i in enumerate(open_):
+            p = pts[j * k : (j + 1) * k]
+            d = out["decays"][j * k : (j + 1) * k]
+            failed[i] += list(p[np.isnan(out["rates"][j * k : (j + 1) * k])])
+            if d.all():
+                lo[i] = p[-1]
+            else:
+                m = int(np.argmin(d))  # the first point that does not decay
+                hi[i], lo[i] = p[m], (p[m - 1] if m > 0 else lo[i])
+        widest = max(hi[i] - lo[i] for i in open_)
+        say(
+            f"stability-map: {scheme.name}, refinement step {step}: {pts.shape[0]} runs, "
+            f"widest bracket {widest:.3g} m/s"
+        )
+    if live.size:
+        ends = np.concatenate([lo[live], hi[live]])
+        verdicts = np.concatenate([np.ones(live.size, bool), np.zeros(live.size, bool)])
+        runner.confirm(ends, verdicts, np.concatenate([sizes[live], sizes[live]]))
+
+    boundary, bracket, reason = [], [], []
+    for i in range(n_rows):
+        if first[i] > 0:
+            boundary.append(0.5 * (lo[i] + hi[i]))
+            bracket.append([float(lo[i]), float(hi[i])])
+            text = "found"
+        else:
+            boundary.append(None)
+            bracket.append(None)
+            text = (
+                "decaying at every speed mapped"
+                if first[i] < 0
+                else "not decaying at the lowest speed mapped"
+            )
+        if failed[i]:
+            text += "; the solver failed at " + ", ".join(f"{u:.4g}" for u in failed[i])
+            text += " m/s, counted as not decaying"
+        reason.append(text)
+    return StabilityMap(
+        control=scheme.name,
+        initial_mode=runner.initial.mode,
+        by=by,
+        sizes=sizes.tolist(),
+        speeds_m_s=speeds.tolist(),
+        growth_rate_per_s=rates.tolist(),
+        decaying=decays.tolist(),
+        initial_energy_j=grid["energies"].reshape(n_rows, n_speeds).tolist(),
+        boundary_m_s=[None if b is None else float(b) for b in boundary],
+        bracket_m_s=bracket,
+        reason=reason,
+        runs=n_rows * n_speeds + refine_runs,
+    )
+
+
+def _sized(cfg: Config, by: str) -> Config:
+    """``cfg`` whose initial condition is sized the way the map's rows are."""
+    sim = cfg.simulation
+    if by == "aileron" and sim.initial_energy is not None:
+        sim = dataclasses.replace(sim, initial_energy=None)
+    if by == "energy" and sim.initial_energy is None:
+        sim = dataclasses.replace(sim, initial_energy=1.0)  # every row gives its own size
+    return dataclasses.replace(cfg, simulation=sim)
+
+
+def _chunked(runner: Runner, speeds, sizes, chunk, say, name) -> dict[str, np.ndarray]:
+    """``runner`` over members in chunks of ``chunk``, the last padded with its last
+    member."""
+    n = speeds.shape[0]
+    parts = []
+    for start in range(0, n, chunk):
+        idx = np.minimum(np.arange(start, start + chunk), n - 1)
+        out = runner(speeds[idx], sizes[idx])
+        parts.append({k: v[: min(chunk, n - start)] for k, v in out.items()})
+        say(f"stability-map: {name}, {min(start + chunk, n)} of {n} runs done")
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

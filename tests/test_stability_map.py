@@ -1,0 +1,185 @@
+"""The initial condition as a setting, the growth of every run (diverged ones included), and
+the stability map over (speed, initial amplitude) (docs/conventions.md §8).
+
+Independent computations: NumPy's eigenvalues of the same state matrix for the growth rate
+and the eigenvector readings; the semi-active bisection of :mod:`.timedomain` for the map's
+boundary; the linear flutter search for the uncontrolled map. Runs are short or few, and the
+map uses a chunk of 8 runs, so that the file stays cheap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from harwing_jax import presets, programs
+from harwing_jax.config import load_config
+from harwing_jax.edges.plots_time import computed
+from harwing_jax.services import api, timedomain
+from harwing_jax.services.initial_condition import initial_condition
+from harwing_jax.services.stability_map import stability_map
+
+from helpers import assert_invalid, assert_png, harwing, harwing_ok
+
+TOL = timedomain.BISECTION_TOLERANCE
+
+
+def _cfg(mode="at-flutter-speed", **simulation):
+    cfg = presets.hu_zhou_2007()
+    sim = dataclasses.replace(cfg.simulation, initial_mode=mode, **simulation)
+    return dataclasses.replace(cfg, simulation=sim)
+
+
+def _state_matrix(cfg, speed):
+    plant = programs.uncontrolled_plant(programs.as_arrays(cfg.parameters))
+    return plant, np.asarray(plant.state_matrix(speed))
+
+
+def _critical(A):
+    lam = np.linalg.eigvals(A)
+    lam = lam[np.abs(lam.imag) > 1e-9 * np.abs(lam)]
+    return lam[np.argmax(lam.real)]
+
+
+# --------------------------------------------------------------- the initial condition
+
+
+@pytest.mark.parametrize("mode", ["at-flutter-speed", "at-speed"])
+@pytest.mark.parametrize("by", ["aileron", "energy"])
+def test_each_reading_has_its_defining_property(mode, by):
+    sizes = {"aileron": dict(initial_aileron_deg=7.0), "energy": dict(initial_energy=2.5)}
+    cfg = _cfg(mode, **sizes[by])
+    initial = initial_condition(cfg)
+    speeds = np.array([11.0, 17.0])
+    x0, e0 = initial.states(speeds)
+    plant, _ = _state_matrix(cfg, 1.0)
+    W = np.asarray(plant.structural_energy_weight())
+    tip = x0[:, plant.q] @ np.asarray(plant.tip_aileron)
+    energy = 0.5 * np.einsum("ni,ij,nj->n", x0, W, x0)
+    np.testing.assert_allclose(e0, energy, rtol=1e-12)
+    if by == "aileron":
+        np.testing.assert_allclose(tip, np.deg2rad(7.0), rtol=1e-12)
+    else:
+        np.testing.assert_allclose(energy, 2.5, rtol=1e-12)
+        assert np.all(tip > 0)  # phased so that the tip aileron starts positive
+    # Each state lies in the real invariant plane of its critical pair: that of the
+    # simulated speed (at-speed) or of the uncontrolled flutter speed (the same state).
+    at = speeds if mode == "at-speed" else [initial.reference_m_s] * 2
+    for x, u in zip(x0, at, strict=True):
+        A = _state_matrix(cfg, u)[1]
+        lam = _critical(A)
+        r = A @ (A @ x) - 2 * lam.real * (A @ x) + abs(lam) ** 2 * x
+        assert np.linalg.norm(r) < 1e-9 * abs(lam) ** 2 * np.linalg.norm(x)
+    if mode == "at-flutter-speed":
+        np.testing.assert_array_equal(x0[0], x0[1])
+    else:
+        assert not np.allclose(x0[0], x0[1], rtol=1e-3)
+
+
+def test_an_unresolvable_energy_is_refused():
+    cfg = _cfg(initial_energy=1e-30)
+    with pytest.raises(
+        ValueError, match=r"simulation.initial_energy = 1e-30 .*initial_energy\| >"
+    ):
+        initial_condition(cfg).states([12.0])
+
+
+# --------------------------------------------------------------- growth of every run
+
+
+@pytest.fixture(scope="module")
+def uncontrolled_runs():
+    cfg = _cfg("at-speed")
+    return cfg, {u: timedomain.simulate(cfg, u, "none") for u in (11.0, 14.0)}
+
+
+def test_growth_of_an_uncontrolled_run_is_twice_the_real_part(uncontrolled_runs):
+    cfg, runs = uncontrolled_runs
+    for u, rep in runs.items():
+        expected = 2 * _critical(_state_matrix(cfg, u)[1]).real
+        assert abs(rep.growth_rate_per_s - expected) < 0.02 * abs(expected), (u, rep)
+    assert runs[14.0].diverged and runs[14.0].verdict == "diverged"
+    assert not runs[11.0].diverged and runs[11.0].verdict == "decaying"
+
+
+def test_a_diverged_run_is_measured_and_drawn_up_to_its_stop(uncontrolled_runs):
+    _, runs = uncontrolled_runs
+    rep = runs[14.0]
+    h = rep.history
+    stop = int(h.diverged_segment)
+    start, end = rep.growth_window_s
+    assert end == pytest.approx(float(h.t[stop])) and end < float(h.t[-1])
+    assert start == pytest.approx(float(h.t[(stop + 1) // 2]))
+    assert computed(h) == stop + 1 < h.t.shape[0]
+    assert json.dumps(rep.to_dict())  # a finite rate, valid JSON
+    assert rep.initial_energy_j > 0 and rep.initial_aileron_deg == pytest.approx(10.0)
+
+
+# --------------------------------------------------------------- the map
+
+
+@pytest.fixture(scope="module")
+def mr_off_map():
+    cfg = presets.hu_zhou_2007()
+    return cfg, stability_map(cfg, "mr-off", np.linspace(11.0, 23.0, 4), [3.0, 10.0], chunk=8)
+
+
+def test_map_boundary_equals_the_bisected_flutter_speed(mr_off_map):
+    cfg, m = mr_off_map
+    assert m.reason == ["found", "found"]
+    for (lo, hi), b in zip(m.bracket_m_s, m.boundary_m_s, strict=True):
+        assert hi - lo <= TOL and lo <= b <= hi
+    # The same verdict by the semi-active search's own bisection, on another grid.
+    ten = dataclasses.replace(cfg.simulation, initial_aileron_deg=10.0)
+    ref = timedomain.semi_active_flutter(
+        dataclasses.replace(cfg, simulation=ten), "mr-off", speed_min=12, speed_max=18, n_grid=4
+    )
+    assert ref.found
+    assert abs(m.boundary_m_s[1] - ref.flutter_speed_m_s) <= TOL
+    # Friction: the smaller start is held more firmly, so its boundary is higher.
+    assert m.boundary_m_s[0] > m.boundary_m_s[1] + 1.0
+    rates = np.asarray(m.growth_rate_per_s)
+    assert rates[:, 0].max() < 0 < rates[:, -1].min()
+    energy = np.asarray(m.initial_energy_j)  # one state per row, energy as amplitude^2
+    np.testing.assert_allclose(energy[1] / energy[0], (10.0 / 3.0) ** 2, rtol=1e-12)
+
+
+def test_the_uncontrolled_map_is_the_linear_flutter_speed_at_every_amplitude(tmp_path):
+    out = tmp_path / "map"
+    res = harwing_ok(
+        "stability-map", "--control", "none", "--speeds", "11", "14", "4",
+        "--amplitudes", "1,20", "--json", "--out", str(out),
+    )  # fmt: skip
+    linear = api.flutter(presets.hu_zhou_2007()).flutter_speed_m_s
+    assert res["linear_flutter_m_s"]["none"] == pytest.approx(linear, rel=1e-9)
+    for b in res["boundary_m_s"]:
+        assert abs(b - linear) <= TOL
+    assert res["amplitudes_deg"] == [1.0, 20.0] and len(res["growth_rate_per_s"]) == 2
+    assert [m["control"] for m in res["maps"]] == ["none"]
+    for name in ("stability_map.png", "growth_none.png"):
+        assert_png(out / name)
+    arrays = np.load(out / "arrays.npz")
+    assert arrays["growth_rate_per_s_none"].shape == (2, 4)
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--control", "clipped", "--amplitudes", "0,10"], "--amplitudes"),
+        (["--control", "clipped", "--amplitudes", "ten"], "--amplitudes"),
+        (["--control", "clipped", "--energies", "-1"], "--energies"),
+        (["--control", "nope"], "--control"),
+        (["--control", "clipped", "--speeds", "20", "10", "5"], "--speeds"),
+        (["--control", "clipped", "--speeds", "10", "20", "1"], "--speeds"),
+    ],
+)
+def test_bad_map_requests_are_refused(argv, needle):
+    assert_invalid(harwing("stability-map", *argv), needle)
+
+
+def test_initial_mode_is_refused_unless_known():
+    with pytest.raises(ValueError, match="simulation.initial_mode"):
+        load_config(sets=["simulation.initial_mode='at-rest'"])
