@@ -117,6 +117,7 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
     parameters = programs.as_arrays(cfg.parameters)
     options = RunOptions(duration, sim.sample_rate, sim.rtol, sim.atol)
     scheme, x0 = scheme_named("clipped"), jnp.asarray(x0)
+    x0s = jnp.broadcast_to(x0, (n, x0.shape[0]))  # one initial state per member, all equal
 
     def sequential():
         return np.array(
@@ -127,7 +128,7 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
         )
 
     def batched():
-        return np.asarray(_growth_rates(parameters, scheme, jnp.asarray(speeds), x0, options)[0])
+        return np.asarray(_growth_rates(parameters, scheme, jnp.asarray(speeds), x0s, options)[0])
 
     a, b = sequential(), batched()
     finite = np.isfinite(a)
