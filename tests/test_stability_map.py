@@ -4,7 +4,8 @@ the stability map over (speed, initial amplitude) (docs/conventions.md §8).
 Independent computations: NumPy's eigenvalues of the same state matrix for the growth rate
 and the eigenvector readings; the semi-active bisection of :mod:`.timedomain` for the map's
 boundary; the linear flutter search for the uncontrolled map. Runs are short or few, and the
-map uses a chunk of 8 runs, so that the file stays cheap.
+map uses a chunk of 12 runs (shared with the semi-active search's grid), so that the
+file stays cheap.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from harwing_jax import presets, programs
 from harwing_jax.config import load_config
 from harwing_jax.edges.plots_time import computed
 from harwing_jax.services import api, timedomain
+from harwing_jax.services.describing import describing_boundary
 from harwing_jax.services.initial_condition import initial_condition
 from harwing_jax.services.stability_map import stability_map
 
@@ -121,37 +123,62 @@ def test_a_diverged_run_is_measured_and_drawn_up_to_its_stop(uncontrolled_runs):
 # --------------------------------------------------------------- the map
 
 
+MAP_AMPLITUDES = [3.0, 10.0, 45.0]
+CHUNK = 12  # the 3 x 4 grid in one call, shared with the semi-active search's 12-speed grid
+
+
 @pytest.fixture(scope="module")
 def mr_off_map():
     cfg = presets.hu_zhou_2007()
-    return cfg, stability_map(cfg, "mr-off", np.linspace(11.0, 23.0, 4), [3.0, 10.0], chunk=8)
+    speeds = np.linspace(11.0, 23.0, 4)
+    return cfg, stability_map(cfg, "mr-off", speeds, MAP_AMPLITUDES, chunk=CHUNK)
 
 
 def test_map_boundary_equals_the_bisected_flutter_speed(mr_off_map):
     cfg, m = mr_off_map
-    assert m.reason == ["found", "found"]
+    assert m.reason == ["found"] * 3
     for (lo, hi), b in zip(m.bracket_m_s, m.boundary_m_s, strict=True):
         assert hi - lo <= TOL and lo <= b <= hi
     # The same verdict by the semi-active search's own bisection, on another grid.
     ten = dataclasses.replace(cfg.simulation, initial_aileron_deg=10.0)
     ref = timedomain.semi_active_flutter(
-        dataclasses.replace(cfg, simulation=ten), "mr-off", speed_min=12, speed_max=18, n_grid=4
-    )
+        dataclasses.replace(cfg, simulation=ten), "mr-off", speed_min=11.5, speed_max=18.5,
+        n_grid=CHUNK,
+    )  # fmt: skip
     assert ref.found
     assert abs(m.boundary_m_s[1] - ref.flutter_speed_m_s) <= TOL
     # Friction: the smaller start is held more firmly, so its boundary is higher.
-    assert m.boundary_m_s[0] > m.boundary_m_s[1] + 1.0
+    assert m.boundary_m_s[0] > m.boundary_m_s[1] + 1.0 > m.boundary_m_s[2] + 1.0
     rates = np.asarray(m.growth_rate_per_s)
     assert rates[:, 0].max() < 0 < rates[:, -1].min()
     energy = np.asarray(m.initial_energy_j)  # one state per row, energy as amplitude^2
     np.testing.assert_allclose(energy[1] / energy[0], (10.0 / 3.0) ** 2, rtol=1e-12)
 
 
+def test_map_against_the_describing_function(mr_off_map):
+    """The equivalent-linear estimate (friction as a dashpot 4 F_f / (pi w X), sliding
+    throughout) against the map for MR at 0 V.
+
+    At 45 deg the aileron slides throughout, as the describing function assumes: the map
+    must lie within 0.15 m/s (1 %) of U_DF(45). The tolerance: the map's amplitude is the
+    initial one of the uncontrolled eigenvector at 12.5 m/s, not a pure mode of the damped
+    wing; projected on the describing function's critical mode that state has a tip
+    amplitude of about 60 deg, and U_DF(60) - U_DF(45) = -0.15 m/s. A friction level off
+    by a factor 2 would miss by more than 0.3 m/s. At 3 and 10 deg the friction catches
+    the aileron and holds it (the locked-aileron wing does not flutter below 100 m/s),
+    which the describing function cannot know: there it must be conservative, below the
+    map."""
+    cfg, m = mr_off_map
+    df = describing_boundary(cfg, "mr-off", MAP_AMPLITUDES).boundary_m_s
+    assert abs(m.boundary_m_s[2] - df[2]) <= 0.15, (m.boundary_m_s, df)
+    assert m.boundary_m_s[0] > df[0] + 1.0 and m.boundary_m_s[1] > df[1], (m.boundary_m_s, df)
+
+
 def test_the_uncontrolled_map_is_the_linear_flutter_speed_at_every_amplitude(tmp_path):
     out = tmp_path / "map"
     res = harwing_ok(
-        "stability-map", "--control", "none", "--speeds", "11", "14", "4",
-        "--amplitudes", "1,20", "--json", "--out", str(out),
+        "stability-map", "--control", "none", "--speeds", "11.5", "13.5", "3",
+        "--amplitudes", "1,20", "--set", "simulation.duration=4", "--json", "--out", str(out),
     )  # fmt: skip
     linear = api.flutter(presets.hu_zhou_2007()).flutter_speed_m_s
     assert res["linear_flutter_m_s"]["none"] == pytest.approx(linear, rel=1e-9)
@@ -162,7 +189,7 @@ def test_the_uncontrolled_map_is_the_linear_flutter_speed_at_every_amplitude(tmp
     for name in ("stability_map.png", "growth_none.png"):
         assert_png(out / name)
     arrays = np.load(out / "arrays.npz")
-    assert arrays["growth_rate_per_s_none"].shape == (2, 4)
+    assert arrays["growth_rate_per_s_none"].shape == (2, 3)
 
 
 @pytest.mark.parametrize(
@@ -183,3 +210,13 @@ def test_bad_map_requests_are_refused(argv, needle):
 def test_initial_mode_is_refused_unless_known():
     with pytest.raises(ValueError, match="simulation.initial_mode"):
         load_config(sets=["simulation.initial_mode='at-rest'"])
+
+
+def test_a_marginal_verdict_is_decided_by_a_longer_run_and_does_not_change_with_duration():
+    """MR at Vmax, 10 m/s, eigenvector at-speed: friction settling the held wing raises the
+    energy envelope by about 2e-3 over the last 4 s of 8 (growth +4.7e-4 1/s), which the
+    sign alone would call flutter; the same run 4 times longer settles."""
+    cfg = _cfg("at-speed")
+    short = timedomain.simulate(cfg, 10.0, "mr-on")
+    assert 0 < short.growth_rate_per_s * 4.0 < timedomain.MARGINAL_CHANGE
+    assert short.verdict in ("decaying", "at rest") and "32 s run" in short.verdict_from
