@@ -18,7 +18,7 @@ from harwing_jax import presets, programs
 from harwing_jax.budget import size_text
 from harwing_jax.config import load_config
 from harwing_jax.control import build_loop, scheme_named
-from harwing_jax.services import batch, timedomain
+from harwing_jax.services import batch, runner, timedomain
 from harwing_jax.services.prepare import NumericalFailure
 from harwing_jax.simulate import (
     REST_RESOLUTION,
@@ -243,9 +243,10 @@ def test_loose_tolerances_whose_verdict_changes_when_tightened_are_reported(monk
     def fake(parameters, scheme, speeds, x0, options):
         onset = 20.0 if options.rtol > timedomain.CHECKED_RTOL else 15.0
         rates = np.asarray(speeds) - onset
-        return rates, rates < 0, np.zeros(rates.shape, np.int32), np.zeros(rates.shape + (2,))
+        window = np.broadcast_to([4.0, 8.0], rates.shape + (2,))
+        return rates, rates < 0, np.zeros(rates.shape, np.int32), window, rates == 0
 
-    monkeypatch.setattr(timedomain, "_growth_rates", fake)
+    monkeypatch.setattr(runner, "_growth_rates", fake)
     loose = load_config("hu-zhou-2007", None, ["simulation.rtol=1e-4", "simulation.atol=1e-6"])
     with pytest.raises(NumericalFailure, match=r"^simulation\.rtol = 0\.0001.*tighter") as info:
         timedomain.semi_active_flutter(loose, "clipped")

@@ -72,11 +72,11 @@ def _reduced_frequency(rep: FlutterReport, semichord: float) -> float | None:
     return 2 * math.pi * rep.flutter_frequency_hz * semichord / rep.flutter_speed_m_s
 
 
-
 def _stage_maps(cfg: Config, out: pathlib.Path, progress):
     from .reproduce_maps import stage_maps
 
     return stage_maps(cfg, out, progress)
+
 
 def _stage_paper(cfg: Config, literal: Config):
     """Uncontrolled flutter of the configuration and of Table 1 read literally: the two

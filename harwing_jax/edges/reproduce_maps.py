@@ -68,9 +68,7 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress):
     results = {
         "initial_mode": mode,
         "maps": {k: m.to_dict() for k, m in maps.items()},
-        f"at_10_deg_{other.replace('-', '_')}": {
-            k: m.boundary_m_s[0] for k, m in at_ten.items()
-        },
+        f"at_10_deg_{other.replace('-', '_')}": {k: m.boundary_m_s[0] for k, m in at_ten.items()},
         "linear_flutter_m_s": linear,
     }
     return results, figs, "\n".join(lines) + "\n"

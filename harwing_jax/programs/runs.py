@@ -20,6 +20,7 @@ from ..model import Plant, assemble
 from ..params import Parameters
 from ..simulate import (
     History,
+    at_rest,
     decaying,
     growth_rate,
     growth_window,
@@ -144,11 +145,14 @@ def growth_rates(
     speeds: Float[Array, " n"],
     x0: Float[Array, "n m"],
     options: RunOptions,
-) -> tuple[Float[Array, " n"], Bool[Array, " n"], Int[Array, " n"], Float[Array, "n 2"]]:
+) -> tuple[
+    Float[Array, " n"], Bool[Array, " n"], Int[Array, " n"], Float[Array, "n 2"], Bool[Array, " n"]
+]:
     """Energy growth rates (1/s) of runs at each speed from their own initial states
     (row i of ``x0`` at ``speeds[i]``), side by side; their verdicts
-    (:func:`harwing_jax.simulate.decaying`), statuses and growth windows (s). Only the
-    energies of the runs are kept (:func:`harwing_jax.simulate.run_energy`)."""
+    (:func:`harwing_jax.simulate.decaying`), statuses, growth windows (s) and whether each
+    has come to rest (:func:`harwing_jax.simulate.at_rest`). Only the energies of the runs
+    are kept (:func:`harwing_jax.simulate.run_energy`)."""
     loop = build_loop(parameters, scheme, "modal")
     # The designs one speed at a time (LAPACK inside: see harwing_jax.services.batch on
     # jaxlib's CPU pool), then the runs side by side: their right-hand sides are matrix-
@@ -158,6 +162,6 @@ def growth_rates(
     def one(loop_u, u, x0_u):
         trace = run_energy(loop_u, u, x0_u, **_settings(options))
         window = jnp.stack(growth_window(trace))
-        return growth_rate(trace), decaying(trace), trace.status, window
+        return growth_rate(trace), decaying(trace), trace.status, window, at_rest(trace.energy)
 
     return jax.vmap(one)(loops, speeds, x0)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 
 import equinox as eqx
 import jax
@@ -18,34 +17,47 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import programs
-from ..budget import check_bytes, size_text
+from ..budget import size_text
 from ..config import check_speed_range
 from ..params import Config
-from ..programs import RunOptions
 from ..rules import float_vector
-from ..simulate import History, at_rest, decaying, growth_window
+from ..simulate import History, at_rest, decaying, growth_rate, growth_window
 from ..status import Status
 from .initial_condition import RESOLVED_AMPLITUDE, initial_condition, reference_speed
 from .prepare import (
-    NumericalFailure,
     check_speed,
     host_only,
     raise_for,
     resolve_scheme,
-    state_count,
 )
-from .resources import run_memory
+from .runner import (
+    CHECKED_RTOL,
+    EXTENSION,
+    MARGINAL_CHANGE,
+    TIGHTENING,
+    Runner,
+    check_run_memory,
+    marginal,
+    needs_check,
+    run_options,
+    samples,
+    tighter,
+    unresolved,
+)
 
 __all__ = [
     "BISECTION_TOLERANCE",
     "Runner",
     "CHECKED_RTOL",
+    "EXTENSION",
+    "MARGINAL_CHANGE",
     "RESOLVED_AMPLITUDE",
     "SemiActiveFlutter",
     "SimulationReport",
     "check_run_memory",
     "growth_rates",
     "initial_state",
+    "marginal",
     "run_options",
     "semi_active_flutter",
     "simulate",
@@ -53,71 +65,6 @@ __all__ = [
 
 BISECTION_TOLERANCE = 0.05
 """m/s: the semi-active flutter speed is bracketed to this width (docs/conventions.md §8)."""
-
-CHECKED_RTOL = 1e-6
-"""Runs at a looser simulation.rtol (or an atol looser than CHECKED_RTOL times the initial
-state) are believed only after a convergence check: the verdicts that decide the answer
-are rerun at tolerances 100 times tighter and must agree. The default tolerances (1e-8,
-1e-10) are tighter; the test suite checks them by halving."""
-
-TIGHTENING = 100.0
-"""How much tighter the convergence check's rerun is."""
-
-
-def _check_duration(duration, sample_rate) -> tuple[float, float]:
-    for key, value in (("simulation.duration", duration), ("simulation.sample_rate", sample_rate)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not value > 0:
-            raise ValueError(f"{key} = {value!r} is invalid: must be a number > 0")
-    if duration * sample_rate > 2e6:
-        raise ValueError(
-            f"simulation.duration = {duration} s at simulation.sample_rate = {sample_rate} Hz "
-            "keeps more than 2e6 samples; shorten the run or lower the rate"
-        )
-    if duration * sample_rate < 8:
-        raise ValueError(
-            f"simulation.duration = {duration} s is invalid: it must span at least 8 samples "
-            f"at simulation.sample_rate = {sample_rate} Hz"
-        )
-    return float(duration), float(sample_rate)
-
-
-def run_options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
-    sim = cfg.simulation
-    duration, sample_rate = _check_duration(
-        sim.duration if duration is None else duration,
-        sim.sample_rate if sample_rate is None else sample_rate,
-    )
-    return RunOptions(duration=duration, sample_rate=sample_rate, rtol=sim.rtol, atol=sim.atol)
-
-
-def _tighter(options: RunOptions) -> RunOptions:
-    return dataclasses.replace(
-        options, rtol=options.rtol / TIGHTENING, atol=options.atol / TIGHTENING
-    )
-
-
-def _samples(options: RunOptions) -> int:
-    return int(round(options.duration * options.sample_rate)) + 1
-
-
-def check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, states: bool):
-    """The memory estimate of ``members`` runs side by side, before any is traced: a run
-    that keeps its histories (``states``) keeps every state, command and moment at each
-    sample; a grid of runs keeps only the energy (run_energy)."""
-    n_dampers = len(np.atleast_1d(np.asarray(cfg.dampers.positions)))
-    per_sample = state_count(cfg, scheme, "modal") + 3 * n_dampers + 5 if states else 1
-    need = run_memory(_samples(options), per_sample, members)
-    what = (
-        f"{members} run(s) of {options.duration:g} s at {options.sample_rate:g} Hz "
-        f"({_samples(options)} samples{f' of {per_sample} values' if states else ''})"
-    )
-    check_bytes(
-        need,
-        what=what,
-        cause="simulation.duration",
-        remedy="shorten the run or lower simulation.sample_rate",
-    )
-    return need
 
 
 @host_only
@@ -132,7 +79,6 @@ def initial_state(cfg: Config, speed: float | None = None) -> np.ndarray:
 
 
 _closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
-_growth_rates = eqx.filter_jit(programs.growth_rates)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +97,9 @@ class SimulationReport:
     verdict: str
     """"decaying", "at rest" (decaying: the energy no longer changes, whatever the sign of
     a round-off growth rate), "not decaying" or "diverged" (docs/conventions.md §8)."""
+    verdict_from: str
+    """The run that gave the verdict: this one, or for a marginal run (its envelope moving
+    by less than MARGINAL_CHANGE) the same run EXTENSION times longer."""
     diverged: bool
     peak_tip_plunge_m: float
     peak_tip_pitch_deg: float
@@ -181,28 +130,40 @@ class SimulationReport:
         return out
 
 
+def _decided(runner: Runner, history: History, speed, x0, options, progress=None):
+    """(verdict, what decided it): the run's own verdict, or for a marginal run
+    (:func:`.runner.marginal`) that of the same run EXTENSION times longer."""
+    one = {
+        "rates": np.array([float(growth_rate(history))]),
+        "windows": np.array([[float(x) for x in growth_window(history)]]),
+        "status": np.array([int(history.status)]),
+        "rest": np.array([bool(at_rest(history.energy))]),
+    }
+    if not marginal(one)[0]:
+        return _verdict(history), f"the {options.duration:g} s run"
+    longer = dataclasses.replace(options, duration=EXTENSION * options.duration)
+    if progress:
+        progress(f"simulate: marginal over {options.duration:g} s; deciding by a "
+                 f"{longer.duration:g} s run")  # fmt: skip
+    out = runner.runs(np.array([speed]), np.asarray(x0)[None], longer)
+    if int(out["status"][0]) == int(Status.DIVERGED):
+        verdict = "diverged"
+    elif out["rest"][0]:
+        verdict = "at rest"
+    else:
+        verdict = "decaying" if out["decays"][0] else "not decaying"
+    return verdict, (
+        f"a {longer.duration:g} s run (over {options.duration:g} s the energy envelope "
+        f"changed by less than {MARGINAL_CHANGE:g} in ln E)"
+    )
+
+
 def _verdict(history: History) -> str:
     if int(history.diverged_segment) > 0:
         return "diverged"
     if not bool(decaying(history)):
         return "not decaying"
     return "at rest" if bool(at_rest(history.energy)) else "decaying"
-
-
-def _needs_check(cfg: Config, x0) -> bool:
-    sim = cfg.simulation
-    smallest = float(np.min(np.max(np.abs(np.atleast_2d(x0)), axis=-1)))  # member by member
-    return sim.rtol > CHECKED_RTOL or sim.atol > CHECKED_RTOL * smallest
-
-
-def _unresolved(cfg: Config, speeds: str) -> NumericalFailure:
-    sim = cfg.simulation
-    return NumericalFailure(
-        Status.NOT_CONVERGED,
-        f"simulation.rtol = {sim.rtol:g}, simulation.atol = {sim.atol:g} do not resolve the "
-        f"run: its verdict at {speeds} m/s changes when both are {TIGHTENING:g} times "
-        "tighter; tighten them",
-    )
 
 
 @host_only
@@ -225,7 +186,7 @@ def simulate(
     if progress:
         progress(
             f"simulate: {scheme.name} at {speed:g} m/s, {options.duration:g} s, "
-            f"{_samples(options)} samples (about {size_text(need)}); from the "
+            f"{samples(options)} samples (about {size_text(need)}); from the "
             f"{initial.describe()}, E0 = {e0:.4g} J"
         )
     parameters = programs.as_arrays(cfg.parameters)
@@ -240,18 +201,20 @@ def simulate(
             f"at t = {t:.4g} s ({scheme.name}, {speed} m/s); loosen simulation.rtol/atol or "
             "shorten the run",
         )
-    verdict = _verdict(history)
+    runner = Runner(cfg, scheme, options, initial.reference_m_s)
+    verdict, decided_by = _decided(runner, history, speed, x0, options, progress)
     convergence = "not checked"
-    if _needs_check(cfg, x0):
+    if needs_check(cfg, x0):
         if progress:
             progress(f"simulate: convergence check at {TIGHTENING:g} times tighter tolerances")
         tight, _ = jax.device_get(
             _closed_loop_run(
-                parameters, scheme, np.float64(speed), jnp.asarray(x0), _tighter(options)
+                parameters, scheme, np.float64(speed), jnp.asarray(x0), tighter(options)
             )
         )
-        if int(tight.failed_segment) > 0 or _verdict(tight) != verdict:
-            raise _unresolved(cfg, f"{speed:g}")
+        failed = int(tight.failed_segment) > 0
+        if failed or _decided(runner, tight, speed, x0, tighter(options))[0] != verdict:
+            raise unresolved(cfg, f"{speed:g}")
         convergence = f"verdict unchanged at {TIGHTENING:g} times tighter tolerances"
     lever = float(cfg.dampers.lever_arm)
     return SimulationReport(
@@ -260,6 +223,7 @@ def simulate(
         growth_rate_per_s=float(rate),
         growth_window_s=tuple(float(x) for x in growth_window(history)),
         verdict=verdict,
+        verdict_from=decided_by,
         diverged=bool(history.diverged_segment > 0),
         peak_tip_plunge_m=float(np.abs(history.tip[:, 0]).max()),
         peak_tip_pitch_deg=float(np.rad2deg(np.abs(history.tip[:, 1]).max())),
@@ -278,50 +242,6 @@ def simulate(
 
 _SOLVER_STATUS = {Status.FOUND: "successful", Status.DIVERGED: "diverged (stopped)"}
 """The ``solver_status`` a report gives (a failed run raises instead)."""
-
-
-class Runner:
-    """(speeds, sizes) -> growth rates, verdicts, windows and initial energies of ``cfg``
-    closed by ``scheme``: the initial condition and the settings resolved once, so that a
-    bisection pays only for its runs. ``sizes`` (deg or J, default the configured size)
-    go with the speeds, member by member."""
-
-    def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None):
-        self.cfg, self.scheme, self.options = cfg, scheme, options
-        self.parameters = programs.as_arrays(cfg.parameters)
-        self.initial = initial_condition(cfg, reference)
-        self.checked = False
-
-    def __call__(self, speeds, sizes=None, tight: bool = False) -> dict[str, np.ndarray]:
-        speeds = float_vector("speeds", speeds, "m/s")
-        for u in speeds:
-            check_speed(float(u), "speeds")
-        x0, e0 = self.initial.states(speeds, sizes)
-        self.checked = self.checked or _needs_check(self.cfg, x0)
-        options = _tighter(self.options) if tight else self.options
-        check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
-        rates, decays, status, windows = jax.device_get(
-            _growth_rates(
-                self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(x0), options
-            )
-        )
-        return {
-            "rates": np.asarray(rates),
-            "decays": np.asarray(decays),
-            "status": np.asarray(status),
-            "windows": np.asarray(windows),
-            "energies": e0,
-        }
-
-    def confirm(self, speeds, decays, sizes=None) -> None:
-        """The convergence check of loose tolerances (CHECKED_RTOL): the verdicts at
-        ``speeds`` rerun tighter must equal ``decays``."""
-        if not self.checked:
-            return
-        tight = self(speeds, sizes, tight=True)["decays"]
-        changed = [u for u, a, b in zip(speeds, decays, tight, strict=True) if a != b]
-        if changed:
-            raise _unresolved(self.cfg, ", ".join(f"{u:.4g}" for u in changed))
 
 
 @host_only
@@ -345,6 +265,8 @@ class SemiActiveFlutter:
     bracket_m_s: tuple[float, float] | None
     grid_m_s: list
     growth_rates_per_s: list
+    initial_condition: str = ""
+    """Which eigenvector the runs start from and how large (docs/conventions.md §8)."""
 
 
 @host_only
@@ -369,6 +291,7 @@ def semi_active_flutter(
     grid = np.linspace(lo, hi, n_grid)
     growth = Runner(cfg, scheme, options, reference)
     growth.initial.states(grid)  # an initial state it cannot use is refused before any run
+    start = growth.initial.describe()
     if progress:
         halvings = math.ceil(math.log2((hi - lo) / (n_grid - 1) / BISECTION_TOLERANCE))
         progress(
@@ -382,7 +305,7 @@ def semi_active_flutter(
     def unfound(reason: str, deciding) -> SemiActiveFlutter:
         growth.confirm(grid[deciding], decays[deciding])
         return SemiActiveFlutter(
-            scheme.name, False, reason, None, None, grid.tolist(), rates.tolist()
+            scheme.name, False, reason, None, None, grid.tolist(), rates.tolist(), start
         )
 
     if grows[0]:
@@ -409,5 +332,5 @@ def semi_active_flutter(
         speeds = ", ".join(f"{u:.4g}" for u in failed)
         reason = f"found; the solver failed at {speeds} m/s, counted as not decaying"
     return SemiActiveFlutter(
-        scheme.name, True, reason, 0.5 * (a + b), (a, b), grid.tolist(), rates.tolist()
+        scheme.name, True, reason, 0.5 * (a + b), (a, b), grid.tolist(), rates.tolist(), start
     )

@@ -11,7 +11,8 @@ __all__ = ["COMMANDS", "add_parsers", "cmd_damper_loop", "cmd_simulate", "flutte
 
 GROWTH_HELP = (
     "growth_rate_per_s is d ln E/dt of the structural-energy envelope E over the last half "
-    "of the run: per energy, twice the amplitude's growth rate"
+    "of the run (growth_window_s; up to the stop for a diverged run): per energy, twice the "
+    "amplitude's growth rate"
 )
 
 
@@ -20,11 +21,15 @@ def add_parsers(sub, scheme_names) -> None:
         "simulate",
         help="closed-loop time histories at one speed (diffrax)",
         description="Integrates wing, lag states, MR damper states and estimator from the "
-        "critical eigenvector scaled to simulation.initial_aileron_deg at the tip. "
+        "critical eigenvector (simulation.initial_mode: at-flutter-speed, the default, or "
+        "at-speed) scaled to simulation.initial_aileron_deg at the tip or to "
+        "simulation.initial_energy J; initial_energy_j reports it. "
         + GROWTH_HELP
         + ". verdict: decaying, at rest (decaying: the energy no longer changes, whatever "
         "the sign of a round-off rate), not decaying, or diverged (a run whose energy "
-        "exceeds 100 times its initial value is stopped; growth_rate_per_s null). At "
+        "exceeds 100 times its initial value is stopped). A marginal run (envelope moving "
+        "by less than 1 % over the window) takes its verdict from the run 4 times longer "
+        "(verdict_from). At "
         "simulation.rtol > 1e-6 the run is repeated 100 times tighter and must give the "
         "same verdict. A solver failure or an unresolved verdict exits 3.",
     )
@@ -63,6 +68,7 @@ def flutter_nonlinear(args, cfg) -> dict:
         "divergence_speed_m_s": None,
         "criterion": "the lowest speed whose run does not decay: its structural-energy envelope "
         "does not fall and it has not come to rest (docs/conventions.md §8)",
+        "initial_condition": rep.initial_condition,
         "bracket_m_s": rep.bracket_m_s,
         "grid_m_s": rep.grid_m_s,
         "growth_rates_per_s": [None if not np.isfinite(g) else g for g in rep.growth_rates_per_s],

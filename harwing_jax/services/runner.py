@@ -1,0 +1,206 @@
+"""The runs of one configuration, batched: their settings and memory, the convergence
+check of loose tolerances, and the extension of marginal runs (docs/conventions.md §8).
+
+:class:`Runner` is what the semi-active search and the stability map share: speeds and
+initial sizes in, growth rates and verdicts out, every verdict by the same rules.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import programs
+from ..budget import check_bytes
+from ..params import Config
+from ..programs import RunOptions
+from ..rules import float_vector
+from ..status import Status
+from .initial_condition import initial_condition
+from .prepare import NumericalFailure, check_speed, state_count
+from .resources import run_memory
+
+__all__ = [
+    "CHECKED_RTOL",
+    "EXTENSION",
+    "MARGINAL_CHANGE",
+    "TIGHTENING",
+    "Runner",
+    "check_duration",
+    "check_run_memory",
+    "marginal",
+    "needs_check",
+    "run_options",
+    "samples",
+    "tighter",
+    "unresolved",
+]
+
+CHECKED_RTOL = 1e-6
+"""Runs at a looser simulation.rtol (or an atol looser than CHECKED_RTOL times the initial
+state) are believed only after a convergence check: the verdicts that decide the answer
+are rerun at tolerances 100 times tighter and must agree. The default tolerances (1e-8,
+1e-10) are tighter; the test suite checks them by halving."""
+
+TIGHTENING = 100.0
+"""How much tighter the convergence check's rerun is."""
+
+MARGINAL_CHANGE = 1e-2
+"""A run whose energy envelope changes by less than this (in ln E, about 1 %) over its
+growth window, and which has not come to rest, is marginal: its sign is not yet the sign
+of its long-run behaviour, and its verdict is taken from the run EXTENSION times longer."""
+
+EXTENSION = 4.0
+"""How much longer the run that decides a marginal verdict is."""
+
+
+def marginal(out: dict) -> np.ndarray:
+    """Which runs of a batch (the arrays :class:`Runner` returns) are marginal: ran to the
+    end, not at rest, and |growth rate| x window < MARGINAL_CHANGE."""
+    width = out["windows"][:, 1] - out["windows"][:, 0]
+    ran = out["status"] == int(Status.FOUND)
+    return ran & ~out["rest"] & (np.abs(out["rates"]) * width < MARGINAL_CHANGE)
+
+
+def check_duration(duration, sample_rate) -> tuple[float, float]:
+    for key, value in (("simulation.duration", duration), ("simulation.sample_rate", sample_rate)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not value > 0:
+            raise ValueError(f"{key} = {value!r} is invalid: must be a number > 0")
+    if duration * sample_rate > 2e6:
+        raise ValueError(
+            f"simulation.duration = {duration} s at simulation.sample_rate = {sample_rate} Hz "
+            "keeps more than 2e6 samples; shorten the run or lower the rate"
+        )
+    if duration * sample_rate < 8:
+        raise ValueError(
+            f"simulation.duration = {duration} s is invalid: it must span at least 8 samples "
+            f"at simulation.sample_rate = {sample_rate} Hz"
+        )
+    return float(duration), float(sample_rate)
+
+
+def run_options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
+    sim = cfg.simulation
+    duration, sample_rate = check_duration(
+        sim.duration if duration is None else duration,
+        sim.sample_rate if sample_rate is None else sample_rate,
+    )
+    return RunOptions(duration=duration, sample_rate=sample_rate, rtol=sim.rtol, atol=sim.atol)
+
+
+def tighter(options: RunOptions) -> RunOptions:
+    return dataclasses.replace(
+        options, rtol=options.rtol / TIGHTENING, atol=options.atol / TIGHTENING
+    )
+
+
+def samples(options: RunOptions) -> int:
+    return int(round(options.duration * options.sample_rate)) + 1
+
+
+def check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, states: bool):
+    """The memory estimate of ``members`` runs side by side, before any is traced: a run
+    that keeps its histories (``states``) keeps every state, command and moment at each
+    sample; a grid of runs keeps only the energy (run_energy)."""
+    n_dampers = len(np.atleast_1d(np.asarray(cfg.dampers.positions)))
+    per_sample = state_count(cfg, scheme, "modal") + 3 * n_dampers + 5 if states else 1
+    need = run_memory(samples(options), per_sample, members)
+    what = (
+        f"{members} run(s) of {options.duration:g} s at {options.sample_rate:g} Hz "
+        f"({samples(options)} samples{f' of {per_sample} values' if states else ''})"
+    )
+    check_bytes(
+        need,
+        what=what,
+        cause="simulation.duration",
+        remedy="shorten the run or lower simulation.sample_rate",
+    )
+    return need
+
+
+_growth_rates = eqx.filter_jit(programs.growth_rates)
+
+
+def needs_check(cfg: Config, x0) -> bool:
+    sim = cfg.simulation
+    smallest = float(np.min(np.max(np.abs(np.atleast_2d(x0)), axis=-1)))  # member by member
+    return sim.rtol > CHECKED_RTOL or sim.atol > CHECKED_RTOL * smallest
+
+
+def unresolved(cfg: Config, speeds: str) -> NumericalFailure:
+    sim = cfg.simulation
+    return NumericalFailure(
+        Status.NOT_CONVERGED,
+        f"simulation.rtol = {sim.rtol:g}, simulation.atol = {sim.atol:g} do not resolve the "
+        f"run: its verdict at {speeds} m/s changes when both are {TIGHTENING:g} times "
+        "tighter; tighten them",
+    )
+
+
+class Runner:
+    """(speeds, sizes) -> growth rates, verdicts, windows and initial energies of ``cfg``
+    closed by ``scheme``: the initial condition and the settings resolved once, so that a
+    bisection pays only for its runs. ``sizes`` (deg or J, default the configured size)
+    go with the speeds, member by member."""
+
+    def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None):
+        self.cfg, self.scheme, self.options = cfg, scheme, options
+        self.parameters = programs.as_arrays(cfg.parameters)
+        self.initial = initial_condition(cfg, reference)
+        self.checked = False
+
+    def __call__(self, speeds, sizes=None, tight: bool = False) -> dict[str, np.ndarray]:
+        speeds = float_vector("speeds", speeds, "m/s")
+        for u in speeds:
+            check_speed(float(u), "speeds")
+        x0, e0 = self.initial.states(speeds, sizes)
+        self.checked = self.checked or needs_check(self.cfg, x0)
+        options = tighter(self.options) if tight else self.options
+        out = self.runs(speeds, x0, options)
+        out["energies"] = e0
+        out["extended"] = marginal(out)
+        if out["extended"].any():
+            # The verdict of a run whose envelope barely moves is taken from the same run
+            # EXTENSION times longer (docs/conventions.md §8): friction settling a held wing
+            # can raise the energy by 1e-3 over 8 s and lower it over 32.
+            idx = np.flatnonzero(out["extended"])
+            # padded to a power of two, so that the few marginal members of successive
+            # calls share a handful of compiled shapes
+            size = 1 << int(np.ceil(np.log2(idx.size)))
+            padded = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
+            longer = dataclasses.replace(options, duration=EXTENSION * options.duration)
+            more = self.runs(speeds[padded], x0[padded], longer)
+            for key in ("rates", "decays", "status", "windows", "rest"):
+                out[key][idx] = more[key][: idx.size]
+        return out
+
+    def runs(self, speeds, x0, options) -> dict[str, np.ndarray]:
+        """One batched call from the given initial states, as it stands (no extension)."""
+        check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
+        rates, decays, status, windows, rest = jax.device_get(
+            _growth_rates(
+                self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(x0), options
+            )
+        )
+        return {
+            "rates": np.array(rates),
+            "decays": np.array(decays),
+            "status": np.array(status),
+            "windows": np.array(windows),
+            "rest": np.array(rest),
+        }
+
+    def confirm(self, speeds, decays, sizes=None) -> None:
+        """The convergence check of loose tolerances (CHECKED_RTOL): the verdicts at
+        ``speeds`` rerun tighter must equal ``decays``."""
+        if not self.checked:
+            return
+        tight = self(speeds, sizes, tight=True)["decays"]
+        changed = [u for u, a, b in zip(speeds, decays, tight, strict=True) if a != b]
+        if changed:
+            raise unresolved(self.cfg, ", ".join(f"{u:.4g}" for u in changed))
