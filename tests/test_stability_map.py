@@ -220,3 +220,23 @@ def test_a_marginal_verdict_is_decided_by_a_longer_run_and_does_not_change_with_
     short = timedomain.simulate(cfg, 10.0, "mr-on")
     assert 0 < short.growth_rate_per_s * 4.0 < timedomain.MARGINAL_CHANGE
     assert short.verdict in ("decaying", "at rest") and "32 s run" in short.verdict_from
+
+
+def test_the_reproduce_stage_maps_and_tabulates_both_readings(monkeypatch, tmp_path):
+    """The stage of `harwing reproduce` on a cheap problem (the linear scheme, 4 s runs,
+    the grid of the command-line test above): a map under the configured reading, the
+    other reading at 10 deg, a table row per scheme and the figures."""
+    from harwing_jax.edges import reproduce_maps
+
+    monkeypatch.setattr(reproduce_maps, "SCHEMES", ("none",))
+    monkeypatch.setattr(reproduce_maps, "AMPLITUDES", (1.0, 20.0))
+    monkeypatch.setattr(reproduce_maps, "SPEEDS", (11.5, 13.5, 3))
+    cfg = _cfg(duration=4.0)
+    results, figs, text = reproduce_maps.stage_maps(cfg, tmp_path, lambda _: None)
+    linear = results["linear_flutter_m_s"]["none"]
+    for b in results["maps"]["none"]["boundary_m_s"]:
+        assert abs(b - linear) <= TOL
+    assert abs(results["at_10_deg_at_speed"]["none"] - linear) <= TOL
+    assert "| none |" in text and "10 deg, at-speed" in text
+    for f in figs:
+        assert_png(f)

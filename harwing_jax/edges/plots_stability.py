@@ -21,11 +21,14 @@ def _size_label(by: str) -> str:
     return "initial tip aileron (deg)" if by == "aileron" else "initial structural energy (J)"
 
 
-def boundary_figure(maps: list[dict], linear: dict, *, title: str = "") -> Figure:
+def boundary_figure(
+    maps: list[dict], linear: dict, *, estimates: dict | None = None, title: str = ""
+) -> Figure:
     """Per scheme, the boundary speed against the initial size: runs to the right of a
     curve do not decay. ``linear``: flutter speeds (m/s) of linear schemes, drawn as
     vertical lines since they do not depend on the size. A size whose runs decay at every
-    speed mapped is marked at the right edge with an arrow."""
+    speed mapped is marked at the right edge with an arrow. ``estimates``: label ->
+    (boundary speeds, sizes) of other estimates (the describing function), drawn dashed."""
     fig = Figure(figsize=(7.0, 4.8))
     ax = fig.subplots()
     by = maps[0]["by"]
@@ -43,6 +46,9 @@ def boundary_figure(maps: list[dict], linear: dict, *, title: str = "") -> Figur
                 np.full(len(beyond), top), beyond, ">", color=line.get_color(), ms=7,
                 label=f"{m['control']}: decays up to {top:g} m/s",
             )  # fmt: skip
+    for label, (b, sizes) in (estimates or {}).items():
+        b = np.array([np.nan if v is None else v for v in b], float)
+        ax.plot(b, np.asarray(sizes, float), "x--", lw=0.9, ms=5, label=label)
     for name, speed in linear.items():
         if speed is not None:
             color, ls = _LINEAR_STYLE.get(name, ("0.5", "-."))
@@ -83,14 +89,23 @@ def growth_figure(m: dict, *, title: str = "") -> Figure:
 
 
 def save_stability_figures(
-    out_dir, maps: list[dict], linear: dict, *, title: str = "", dpi: int = 130
+    out_dir,
+    maps: list[dict],
+    linear: dict,
+    *,
+    estimates: dict | None = None,
+    title: str = "",
+    dpi: int = 130,
 ) -> list[pathlib.Path]:
     """``stability_map.png`` and ``growth_<scheme>.png`` per scheme under ``out_dir``."""
     out = pathlib.Path(out_dir)
     head = f"{title}: " if title else ""
     figures = {
         "stability_map.png": boundary_figure(
-            maps, linear, title=f"{head}where runs stop decaying" if title else ""
+            maps,
+            linear,
+            estimates=estimates,
+            title=f"{head}where runs stop decaying" if title else "",
         )
     }
     for m in maps:
