@@ -36,7 +36,10 @@ def reference_speed(cfg: Config) -> tuple[float, bool]:
     return float(cfg.flutter.speed_max), False
 
 
-_states = eqx.filter_jit(programs.initial_states)
+@eqx.filter_jit
+def _states(parameters, speeds, sizes, by):
+    # the plant assembled inside the compiled program: op by op it costs seconds
+    return programs.initial_states(programs.uncontrolled_plant(parameters), speeds, sizes, by)
 
 
 @eqx.filter_jit
@@ -87,7 +90,7 @@ class InitialCondition:
         at = speeds if self.mode == "at-speed" else np.full(speeds.shape, self.reference_m_s)
         scale = np.deg2rad(sizes) if self.by == "aileron" else sizes
         parameters = programs.as_arrays(self.cfg.parameters)
-        x0 = np.asarray(_states(programs.uncontrolled_plant(parameters), at, scale, self.by))
+        x0 = np.asarray(_states(parameters, at, scale, self.by))
         if not np.all(np.isfinite(x0)):
             raise ValueError(
                 f"{self.key}: the critical mode does not move the tip aileron, so the initial "
