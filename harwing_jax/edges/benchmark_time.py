@@ -119,22 +119,29 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
     scheme, x0 = scheme_named("clipped"), jnp.asarray(x0)
     x0s = jnp.broadcast_to(x0, (n, x0.shape[0]))  # one initial state per member, all equal
 
-    def sequential():
-        return np.array(
-            [
-                float(_closed_loop_run(parameters, scheme, jnp.asarray(u), x0, options)[1])
-                for u in speeds
-            ]
-        )
+    def sequential(statuses=None):
+        rates = []
+        for u in speeds:
+            history, rate = _closed_loop_run(parameters, scheme, jnp.asarray(u), x0, options)
+            rates.append(float(rate))
+            if statuses is not None:  # the check's call only: the timed calls read the rate
+                statuses.append(int(history.status))
+        return np.array(rates)
 
-    def batched():
-        return np.asarray(_growth_rates(parameters, scheme, jnp.asarray(speeds), x0s, options)[0])
+    def batched(statuses=None):
+        out = _growth_rates(parameters, scheme, jnp.asarray(speeds), x0s, options)
+        if statuses is not None:
+            statuses.extend(np.asarray(out[2]).tolist())
+        return np.asarray(out[0])
 
-    a, b = sequential(), batched()
+    status_a, status_b = [], []
+    a, b = sequential(status_a), batched(status_b)
     finite = np.isfinite(a)
     err = np.abs(a - b)[finite].max() / np.abs(a[finite]).max()
     if not (np.array_equal(finite, np.isfinite(b)) and np.array_equal(a[~finite], b[~finite])):
         raise RuntimeError("benchmark batched_time: batched and sequential runs diverge apart")
+    if status_a != status_b:
+        raise RuntimeError("benchmark batched_time: batched and sequential statuses differ")
     if not err < 1e-6:
         raise RuntimeError(f"benchmark batched_time: batched and sequential disagree ({err:.2e})")
     return median_time(sequential, 1, warm_up=False), median_time(batched, 3, warm_up=False)

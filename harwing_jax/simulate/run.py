@@ -2,10 +2,11 @@
 
 The state is (X, device states, controller states): the aeroelastic and lag states of the
 plant, (z, filtered voltage) per MR damper, and the LQG estimate. diffrax integrates it in
-segments of one controller sample period, 1/sample_rate, between which a *sampled* law (the
-clipped-optimal switch) holds its command, as a digital controller with a zero-order hold
-does; a continuous law (viscous, LQG with ideal actuators, constant voltage) is evaluated
-inside the right-hand side. The segments are also the saved time grid.
+one solve whose steps end at every controller sample instant (1/sample_rate), where a
+*sampled* law (the clipped-optimal switch) evaluates its command and holds it until the
+next, as a digital controller with a zero-order hold does; a continuous law (viscous, LQG
+with ideal actuators, constant voltage) is evaluated inside the right-hand side. The
+sample instants are also the saved time grid.
 
 Solver. The Bouc-Wen variable z saturates within z_u / A (about 37 micrometres of stroke for
 the paper's damper), so the loop has a fast, state-dependent time scale, roughly
@@ -171,15 +172,116 @@ def run_energy(loop: ClosedLoop, speed, x0, **settings) -> EnergyTrace:
     return EnergyTrace(t, energy, steps, fail_at, diverged_at)
 
 
+def _sample_index(t, period):
+    """k where ``t`` is the sample instant k * period exactly, else -1."""
+    k = jnp.round(t / period)
+    return jnp.where(t == k * period, k, -1)
+
+
+def _next_sample(t, period):
+    """The first sample instant k * period strictly after ``t``."""
+    k = jnp.floor(t / period)
+    c0, c1, c2 = k * period, (k + 1) * period, (k + 2) * period
+    return jnp.where(c0 > t, c0, jnp.where(c1 > t, c1, c2))
+
+
+def _law(args, y):
+    loop, speed, _, _ = args
+    return loop.moments(speed, y)[0]
+
+
+class _SampleAndHold(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver):
+    """``solver`` with a sampled law's command held between sample instants: a step that
+    starts at a sample instant evaluates the law on its initial state (the state at that
+    instant) and restarts the solver there (the right-hand side jumps); the command rides
+    in the solver state. A continuous law passes through (its command is evaluated inside
+    the right-hand side). :class:`_ToSamples` makes every sample instant a step's end."""
+
+    solver: diffrax.AbstractSolver
+    period: float = eqx.field(static=True)
+    sampled: bool = eqx.field(static=True)
+    term_structure = property(lambda self: self.solver.term_structure)
+    interpolation_cls = property(lambda self: self.solver.interpolation_cls)
+
+    def order(self, terms):
+        return self.solver.order(terms)
+
+    def error_order(self, terms):
+        return self.solver.error_order(terms)
+
+    def init(self, terms, t0, t1, y0, args):
+        command = _law(args, y0) if self.sampled else None
+        return self.solver.init(terms, t0, t1, y0, (*args[:3], command)), command
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        inner, command = solver_state
+        if self.sampled:
+            sample = _sample_index(t0, self.period) >= 0
+            command = jnp.where(sample, _law(args, y0), command)
+            made_jump = made_jump | sample
+        y1, error, dense, inner, result = self.solver.step(
+            terms, t0, t1, y0, (*args[:3], command), inner, made_jump
+        )
+        return y1, error, dense, (inner, command), result
+
+    def func(self, terms, t0, y0, args):
+        command = _law(args, y0) if self.sampled else None
+        return self.solver.func(terms, t0, y0, (*args[:3], command))
+
+
+class _ToSamples(diffrax.AbstractAdaptiveStepSizeController):
+    """``controller``'s steps, each cut at the next sample instant (exactly: the instants
+    are k * period, the values the saved grid holds); more than ``max_steps`` tries (steps
+    rejected included) within one sample period fail the run."""
+
+    controller: diffrax.AbstractAdaptiveStepSizeController
+    period: float = eqx.field(static=True)
+    max_steps: int = eqx.field(static=True)
+    rtol = property(lambda self: self.controller.rtol)
+    atol = property(lambda self: self.controller.atol)
+    norm = property(lambda self: self.controller.norm)
+
+    def wrap(self, direction):
+        return eqx.tree_at(lambda c: c.controller, self, self.controller.wrap(direction))
+
+    def init(self, terms, t0, t1, y0, dt0, args, func, error_order):
+        t1, inner = self.controller.init(terms, t0, t1, y0, dt0, args, func, error_order)
+        tries = jnp.asarray(0, dtype=jnp.int32)
+        return jnp.minimum(t1, _next_sample(t0, self.period)), (inner, tries)
+
+    def adapt_step_size(self, t0, t1, y0, y1_candidate, args, y_error, error_order, state):
+        inner, tries = state
+        keep, next_t0, next_t1, made_jump, inner, result = self.controller.adapt_step_size(
+            t0, t1, y0, y1_candidate, args, y_error, error_order, inner
+        )
+        # A step that would end within round-off of the next sample instant ends on it:
+        # else its sliver (an accepted step of unchanged size, recomputed from the
+        # difference of two instants, falls an ulp short) would be a step of its own, and
+        # the controller grows steps at most tenfold from there.
+        sample = _next_sample(next_t0, self.period)
+        sliver = sample - next_t1 <= 1e-6 * (next_t1 - next_t0)
+        next_t1 = jnp.where(sliver, sample, jnp.minimum(next_t1, sample))
+        done = keep & (_sample_index(next_t0, self.period) >= 0)
+        tries = jnp.where(done, 0, tries + 1).astype(jnp.int32)
+        result = diffrax.RESULTS.where(
+            tries >= self.max_steps, diffrax.RESULTS.max_steps_reached, result
+        )
+        return keep, next_t0, next_t1, made_jump, (inner, tries), result
+
+
 def _march(
     loop, speed, x0, *, keep_states: bool, duration: float, sample_rate: float, rtol: float,
     atol: float, max_steps: int = 4096, solver=None, stepsize_controller=None, adjoint=None,
 ):  # fmt: skip
+    # One diffeqsolve over the whole run whose steps end at every sample instant, rather
+    # than one per sample period: a solve per period pays its setup (the initial step's
+    # two extra evaluations of the right-hand side) every period, and under vmap (a grid of
+    # speeds) every member waits, period after period, for the member that takes the most
+    # steps in that period; in one solve the members run to the largest total instead.
     n_seg = int(round(duration * sample_rate))
     dt = duration / n_seg
     A = loop.plant.state_matrix(speed)
     y0 = loop.initial_state(x0)
-    term = diffrax.ODETerm(_vector_field)
     solver = diffrax.Tsit5() if solver is None else solver
     if stepsize_controller is None:
         stepsize_controller = diffrax.PIDController(rtol=rtol, atol=atol)
@@ -192,59 +294,57 @@ def _march(
         return 0.5 * y[0] @ W @ y[0]
 
     ceiling = DIVERGED_ENERGY_RATIO * energy_of(y0)
+    grid = jnp.arange(n_seg + 1) * dt
 
-    def integrate(y, k, stopped):
-        # A stopped run integrates over an empty interval rather than through lax.cond: under
-        # vmap (a grid of speeds) a cond becomes a select that would run both branches, and a
-        # diverged member would keep the whole batch stepping through its stiff dynamics.
-        sol = diffrax.diffeqsolve(
-            term,
-            solver,
-            k * dt,
-            jnp.where(stopped, k * dt, (k + 1) * dt),
-            None,
-            y,
-            args=(loop, speed, A, loop.moments(speed, y)[0]),
-            stepsize_controller=stepsize_controller,
-            adjoint=adjoint,
-            max_steps=max_steps,
-            throw=False,
-            saveat=diffrax.SaveAt(t1=True),
-        )
-        y1 = jax.tree_util.tree_map(lambda a, v: jnp.where(stopped, a, v[-1]), y, sol.ys)
-        return (
-            y1,
-            (sol.result != diffrax.RESULTS.successful) & ~stopped,
-            jnp.where(stopped, 0, sol.stats["num_accepted_steps"]).astype(jnp.int32),
-        )
-
-    def segment(carry, k):
-        y, fail_at, diverged_at, steps = carry
-        # After a failure or once the energy has grown past any physical meaning the run
+    def diverged(t, y, args, **kwargs):
+        # Once the energy at a sample instant has grown past any physical meaning the run
         # stops (its state held), so that a growing flutter cannot drive the step size of
-        # the stiff Bouc-Wen dynamics to zero and exhaust the step budget segment by segment.
-        stopped = (fail_at > 0) | (diverged_at > 0)
-        y1, failed, n = integrate(y, k, stopped)
-        finite = jnp.all(jnp.isfinite(y1[0]))
-        failed = failed | ~finite
-        fail_at = jnp.where((fail_at == 0) & failed, 1 + k, fail_at).astype(jnp.int32)
-        y1 = jax.tree_util.tree_map(lambda a, b: jnp.where(failed, a, b), y, y1)
-        e1 = energy_of(y1)
-        diverged_at = jnp.where(
-            (diverged_at == 0) & (e1 > ceiling) & ~failed, 1 + k, diverged_at
-        ).astype(jnp.int32)
-        # The energy is saved from inside the loop, so that a run that keeps no states
-        # (run_energy) keeps n_states times less.
-        return (y1, fail_at, diverged_at, steps + n), (y1 if keep_states else None, e1)
+        # the stiff Bouc-Wen dynamics to zero and exhaust the step budget.
+        return (_sample_index(t, dt) >= 0) & (energy_of(y) > ceiling)
 
-    zero = jnp.asarray(0, dtype=jnp.int32)
-    (_, fail_at, diverged_at, steps), (ys, energy) = jax.lax.scan(
-        segment, (y0, zero, zero, zero), jnp.arange(n_seg)
+    def save(t, y, args):
+        # The energy is saved from inside the solve, so that a run that keeps no states
+        # (run_energy) keeps n_states times less.
+        return (y if keep_states else None), energy_of(y)
+
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(_vector_field),
+        _SampleAndHold(solver, dt, loop.controller.sampled),
+        grid[0],
+        grid[-1],
+        None,
+        y0,
+        args=(loop, speed, A, None),
+        stepsize_controller=_ToSamples(stepsize_controller, dt, max_steps),
+        adjoint=adjoint,
+        event=diffrax.Event(diverged),
+        max_steps=n_seg * max_steps,
+        throw=False,
+        saveat=diffrax.SaveAt(ts=grid, fn=save),
     )
-    energy = jnp.concatenate([energy_of(y0)[None], energy])
+    ys, energy = sol.ys
+    # The samples the run reached with a finite state (the solve leaves the others at inf):
+    # a failure (the step budget of a period, a non-finite state) or a divergence stops the
+    # run after the last of them, whose state is then held.
+    first = jnp.arange(n_seg + 1) == 0
+    energy = jnp.where(first, energy_of(y0), energy)
+    good = (first | jnp.isfinite(sol.ts)) & jnp.isfinite(energy)
+    n_good = jnp.sum(jnp.cumprod(good)).astype(jnp.int32)
+    last = jnp.maximum(n_good - 1, 0)
+    stopped = sol.event_mask & (n_good > 0)
+    fail_at = jnp.where((n_good <= n_seg) & ~stopped, jnp.maximum(n_good, 1), 0)
+    diverged_at = jnp.where(stopped, last, 0)
+    held = jnp.arange(n_seg + 1) > last
+    energy = jnp.where(held, energy[last], energy)
     if keep_states:
-        ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
-    return jnp.arange(n_seg + 1) * dt, ys, energy, steps, fail_at, diverged_at
+
+        def hold(a, start):
+            a = a.at[0].set(start)
+            return jnp.where(held.reshape((-1,) + (1,) * (a.ndim - 1)), a[last], a)
+
+        ys = jax.tree_util.tree_map(hold, ys, y0)
+    steps = sol.stats["num_accepted_steps"].astype(jnp.int32)
+    return grid, ys, energy, steps, fail_at.astype(jnp.int32), diverged_at.astype(jnp.int32)
 
 
 def _history(loop: ClosedLoop, speed, t, ys, energy, steps, fail_at, diverged_at) -> History:
