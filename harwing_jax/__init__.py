@@ -55,6 +55,8 @@ from .services.api import flutter_point as flutter_point
 from .services.api import flutter_speed_gradient as flutter_speed_gradient
 from .services.api import system as system
 from .services.calibration import calibrate as calibrate
+from .services.describing import describing_boundary as describing_boundary
+from .services.stability_map import stability_map as stability_map
 from .services.sweep import sweep as sweep
 from .status import Status as Status
 

@@ -70,15 +70,22 @@ def sweep_run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def reproduce_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    # 1 s runs keep the time-domain stages (semi-active bisections, Figs. 4 and 6-10) short;
-    # the numbers of the full 8 s runs are the README's, not this test's. The optimised-
-    # design stage is tested in tests/test_design.py, where its compiled programs are
-    # already warm; here it is left out to keep the suite within its time.
+    # 1 s runs keep the semi-active bisections short; the numbers of the full 8 s runs are
+    # the README's, not this test's. The optimised-design stage is tested in
+    # tests/test_design.py and the map stage in tests/test_stability_map.py, where their
+    # compiled programs are already warm; the time-history figures are those of `simulate
+    # --out` (tests/test_control_schemes.py). They are left out here to keep the suite
+    # within its time.
     from harwing_jax.edges import reproduce
+    from harwing_jax.services import runner
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(reproduce, "_stage_design", lambda cfg, out, progress: ({}, [], ""))
         mp.setattr(reproduce, "_stage_maps", lambda cfg, out, progress: ({}, [], ""))
+        mp.setattr(reproduce, "_stage_time_figures", lambda cfg, out: [])
+        # 1 s runs are marginal by the rule of tests/test_stability_map.py far more often
+        # than 8 s ones; its 4 s reruns would double this fixture (data/semi_active_pins.json)
+        mp.setattr(runner, "MARGINAL_CHANGE", 0.0)
         return out, harwing_ok(
             "reproduce", "--set", "simulation.duration=1", "--out", str(out), "--json"
         )

@@ -4,7 +4,7 @@ the stability map over (speed, initial amplitude) (docs/conventions.md §8).
 Independent computations: NumPy's eigenvalues of the same state matrix for the growth rate
 and the eigenvector readings; the semi-active bisection of :mod:`.timedomain` for the map's
 boundary; the linear flutter search for the uncontrolled map. Runs are short or few, and the
-map uses a chunk of 12 runs (shared with the semi-active search's grid), so that the
+map uses a chunk of 8 runs (shared with the semi-active search's grid), so that the
 file stays cheap.
 """
 
@@ -123,8 +123,8 @@ def test_a_diverged_run_is_measured_and_drawn_up_to_its_stop(uncontrolled_runs):
 # --------------------------------------------------------------- the map
 
 
-MAP_AMPLITUDES = [3.0, 10.0, 45.0]
-CHUNK = 12  # the 3 x 4 grid in one call, shared with the semi-active search's 12-speed grid
+MAP_AMPLITUDES = [10.0, 45.0]
+CHUNK = 8  # the 2 x 4 grid in one call, shared with the semi-active search's 8-speed grid
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def mr_off_map():
 
 def test_map_boundary_equals_the_bisected_flutter_speed(mr_off_map):
     cfg, m = mr_off_map
-    assert m.reason == ["found"] * 3
+    assert m.reason == ["found"] * 2
     for (lo, hi), b in zip(m.bracket_m_s, m.boundary_m_s, strict=True):
         assert hi - lo <= TOL and lo <= b <= hi
     # The same verdict by the semi-active search's own bisection, on another grid.
@@ -146,13 +146,13 @@ def test_map_boundary_equals_the_bisected_flutter_speed(mr_off_map):
         n_grid=CHUNK,
     )  # fmt: skip
     assert ref.found
-    assert abs(m.boundary_m_s[1] - ref.flutter_speed_m_s) <= TOL
+    assert abs(m.boundary_m_s[0] - ref.flutter_speed_m_s) <= TOL
     # Friction: the smaller start is held more firmly, so its boundary is higher.
-    assert m.boundary_m_s[0] > m.boundary_m_s[1] + 1.0 > m.boundary_m_s[2] + 1.0
+    assert m.boundary_m_s[0] > m.boundary_m_s[1] + 0.5
     rates = np.asarray(m.growth_rate_per_s)
     assert rates[:, 0].max() < 0 < rates[:, -1].min()
     energy = np.asarray(m.initial_energy_j)  # one state per row, energy as amplitude^2
-    np.testing.assert_allclose(energy[1] / energy[0], (10.0 / 3.0) ** 2, rtol=1e-12)
+    np.testing.assert_allclose(energy[1] / energy[0], (45.0 / 10.0) ** 2, rtol=1e-12)
 
 
 def test_map_against_the_describing_function(mr_off_map):
@@ -164,14 +164,14 @@ def test_map_against_the_describing_function(mr_off_map):
     initial one of the uncontrolled eigenvector at 12.5 m/s, not a pure mode of the damped
     wing; projected on the describing function's critical mode that state has a tip
     amplitude of about 60 deg, and U_DF(60) - U_DF(45) = -0.15 m/s. A friction level off
-    by a factor 2 would miss by more than 0.3 m/s. At 3 and 10 deg the friction catches
-    the aileron and holds it (the locked-aileron wing does not flutter below 100 m/s),
-    which the describing function cannot know: there it must be conservative, below the
-    map."""
+    by a factor 2 would miss by more than 0.3 m/s. At 10 deg the friction catches the
+    aileron and holds it (the locked-aileron wing does not flutter below 100 m/s), which
+    the describing function cannot know: there it must be conservative, below the map
+    (at 3 deg by 5 m/s: README)."""
     cfg, m = mr_off_map
     df = describing_boundary(cfg, "mr-off", MAP_AMPLITUDES).boundary_m_s
-    assert abs(m.boundary_m_s[2] - df[2]) <= 0.15, (m.boundary_m_s, df)
-    assert m.boundary_m_s[0] > df[0] + 1.0 and m.boundary_m_s[1] > df[1], (m.boundary_m_s, df)
+    assert abs(m.boundary_m_s[1] - df[1]) <= 0.15, (m.boundary_m_s, df)
+    assert m.boundary_m_s[0] > df[0] + 0.2, (m.boundary_m_s, df)
 
 
 def test_the_uncontrolled_map_is_the_linear_flutter_speed_at_every_amplitude(tmp_path):

@@ -169,9 +169,10 @@ class Runner:
             # EXTENSION times longer (docs/conventions.md §8): friction settling a held wing
             # can raise the energy by 1e-3 over 8 s and lower it over 32.
             idx = np.flatnonzero(out["extended"])
-            # padded to a power of two, so that the few marginal members of successive
-            # calls share a handful of compiled shapes
-            size = 1 << int(np.ceil(np.log2(idx.size)))
+            # padded to the call's own size: one more compiled shape per call size, not one
+            # per count of marginal members (a vmapped batch of repeated members costs
+            # little more than one, since its members wait for the slowest anyway)
+            size = speeds.shape[0]
             padded = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
             longer = dataclasses.replace(options, duration=EXTENSION * options.duration)
             more = self.runs(speeds[padded], x0[padded], longer)
