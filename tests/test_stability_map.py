@@ -218,7 +218,8 @@ def test_a_marginal_verdict_is_decided_by_a_longer_run_and_does_not_change_with_
     sign alone would call flutter; the same run 4 times longer settles."""
     cfg = _cfg("at-speed")
     short = timedomain.simulate(cfg, 10.0, "mr-on")
-    assert 0 < short.growth_rate_per_s * 4.0 < timedomain.MARGINAL_CHANGE
+    start, end = short.growth_window_s
+    assert 0 < short.growth_rate_per_s * (end - start) < timedomain.MARGINAL_CHANGE
     assert short.verdict in ("decaying", "at rest") and "32 s run" in short.verdict_from
 
 

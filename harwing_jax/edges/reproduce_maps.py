@@ -26,8 +26,7 @@ def _cell(b) -> str:
 def stage_maps(cfg: Config, out: pathlib.Path, progress):
     """(results, figures, markdown): the maps of SCHEMES under ``cfg``'s reading, and the
     boundary at 10 deg under the other reading."""
-    from ..services.api import flutter
-    from ..services.stability_map import stability_map
+    from ..services.stability_map import linear_flutter_speeds, stability_map
     from .plots_stability import save_stability_figures
 
     speeds = np.linspace(*SPEEDS)
@@ -44,10 +43,7 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress):
     for name in SCHEMES:
         progress(f"{name} at 10 deg, eigenvector {other}")
         at_ten[name] = stability_map(other_cfg, name, speeds, [10.0], progress=progress)
-    linear = {}
-    for name in ("none", "passive"):
-        rep = flutter(cfg, name)
-        linear[name] = rep.flutter_speed_m_s if rep.found else None
+    linear = linear_flutter_speeds(cfg)
     figs = save_stability_figures(
         out / "stability", [dataclasses.asdict(m) for m in maps.values()], linear, title=cfg.name
     )

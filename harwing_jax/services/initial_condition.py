@@ -71,14 +71,18 @@ class InitialCondition:
     def unit(self) -> str:
         return "deg" if self.by == "aileron" else "J"
 
-    def describe(self) -> str:
-        """One line: which eigenvector, how large."""
+    def eigenvector(self) -> str:
+        """Which eigenvector the runs start from, in words."""
         where = (
             f"at the uncontrolled flutter speed {self.reference_m_s:.4g} m/s"
             if self.mode == "at-flutter-speed"
             else "at each simulated speed"
         )
-        return f"critical eigenvector {where}, {self.size:g} {self.unit} ({self.key})"
+        return f"critical eigenvector {where}"
+
+    def describe(self) -> str:
+        """One line: which eigenvector, how large."""
+        return f"{self.eigenvector()}, {self.size:g} {self.unit} ({self.key})"
 
     def states(self, speeds, sizes=None) -> tuple[np.ndarray, np.ndarray]:
         """(x0, E0): the initial plant state of a run at each of ``speeds`` (m/s) with its

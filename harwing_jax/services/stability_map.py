@@ -17,10 +17,11 @@ import numpy as np
 
 from ..params import Config
 from ..rules import float_vector
+from .api import flutter
 from .prepare import check_speeds, host_only, resolve_scheme
 from .timedomain import BISECTION_TOLERANCE, Runner, check_run_memory, run_options
 
-__all__ = ["CHUNK", "StabilityMap", "check_sizes", "stability_map"]
+__all__ = ["CHUNK", "StabilityMap", "check_sizes", "linear_flutter_speeds", "stability_map"]
 
 CHUNK = 32
 """Runs per batched call of the map's grid (the last chunk padded): one compiled shape
@@ -92,6 +93,17 @@ def check_sizes(values, by: str) -> np.ndarray:
     return sizes
 
 
+@host_only
+def linear_flutter_speeds(cfg: Config) -> dict:
+    """Flutter speeds (m/s; None where none in range) of the linear schemes a map draws as
+    vertical lines, since they do not depend on the amplitude."""
+    out = {}
+    for name in ("none", "passive"):
+        rep = flutter(cfg, name)
+        out[name] = rep.flutter_speed_m_s if rep.found else None
+    return out
+
+
 def _halvings(speeds: np.ndarray) -> int:
     widest = float(np.max(np.diff(speeds)))
     return max(0, math.ceil(math.log2(widest / BISECTION_TOLERANCE)))
@@ -144,7 +156,7 @@ def stability_map(
     say = progress or (lambda _: None)
     say(
         f"stability-map: {scheme.name}, {n_rows} x {n_speeds} runs of {options.duration:g} s "
-        f"from the {runner.initial.describe().split(', ')[0]}, then each boundary refined to "
+        f"from the {runner.initial.eigenvector()}, then each boundary refined to "
         f"{BISECTION_TOLERANCE} m/s"
     )
 

@@ -76,9 +76,8 @@ def _numbers(flag: str, text: str) -> list[float]:
 
 def cmd_stability_map(args) -> dict:
     from ...control import SCHEME_NAMES
-    from ...services.api import flutter
     from ...services.initial_condition import initial_condition, reference_speed
-    from ...services.stability_map import check_sizes, stability_map
+    from ...services.stability_map import check_sizes, linear_flutter_speeds, stability_map
 
     cfg = load(args)
     controls = _controls(args.control, SCHEME_NAMES)
@@ -92,15 +91,12 @@ def cmd_stability_map(args) -> dict:
     else:
         speeds = np.linspace(*map_speeds(args))
     maps = [stability_map(cfg, c, speeds, sizes, by=by, progress=progress) for c in controls]
-    linear = {}
-    for name in ("none", "passive"):
-        rep = flutter(cfg, name)
-        linear[name] = rep.flutter_speed_m_s if rep.found else None
+    linear = linear_flutter_speeds(cfg)
     first = maps[0].to_dict()
     result = {
         "preset": cfg.name,
         **first,
-        "initial_condition": initial_condition(cfg, reference).describe().split(", ")[0],
+        "initial_condition": initial_condition(cfg, reference).eigenvector(),
         "criterion": "boundary_m_s: the lowest speed whose run does not decay (its "
         "structural-energy envelope does not fall and it has not come to rest), to 0.05 m/s; "
         "docs/conventions.md §8",
