@@ -4,11 +4,12 @@ Float64 is required: call ``jax.config.update("jax_enable_x64", True)`` before u
 ``harwing`` command, the tests and the studies do); importing the package does not.
 
 Importing the package does one thing to the process: unless ``XLA_FLAGS`` already says
-otherwise, it asks XLA for a single-threaded intra-op pool on the CPU
-(``--xla_cpu_multi_thread_eigen=false``). With the default pool, batched LAPACK calls in
-concurrently running parts of one program (a vmapped flutter search does this) wait on each
-other's threads and deadlock on small machines; the matrices here are too small for that
-pool to pay anyway. It takes effect only if JAX has not started its CPU backend yet.
+otherwise, it asks XLA for single-threaded Eigen kernels on the CPU
+(``--xla_cpu_multi_thread_eigen=false``): the matrices here are too small for threads to pay.
+It takes effect only if JAX has not started its CPU backend yet. (jaxlib spreads a batched
+LAPACK call over XLA's CPU thread pool and waits for it there, so batched calls that occupy
+every thread of the pool at once deadlock; the programs keep at most one in flight, see
+:mod:`harwing_jax.analysis.spectrum` and :mod:`harwing_jax.services.batch`.)
 """
 
 import os as _os

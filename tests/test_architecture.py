@@ -27,7 +27,7 @@ from harwing_jax.edges import cli
 from harwing_jax.model import assemble, mode_shapes
 from harwing_jax.services import api, batch, calibration, sweep, timedomain
 
-from helpers import as_arrays, with_dampers, with_model
+from helpers import as_arrays, with_dampers, with_model, with_wing
 
 PACKAGE = pathlib.Path(harwing_jax.__file__).parent
 
@@ -190,6 +190,7 @@ def test_each_entry_point_validates_once(monkeypatch):
     calls = []
     original = validate_module._check_wing
     monkeypatch.setattr(validate_module, "_check_wing", lambda c: calls.append(c) or original(c))
+    monkeypatch.setattr(validate_module, "_passed_values", {})
     assert cli.main(["flutter", "--json", "--set", "wing.mass=51.2"]) == 0
     assert len(calls) == 1
     cfg = presets.goland()
@@ -197,6 +198,12 @@ def test_each_entry_point_validates_once(monkeypatch):
     api.flutter(cfg)
     api.flutter_speed_gradient(cfg)
     assert len(calls) == 2
+    # Once per configuration, not per object: an equal one built anew is not checked again,
+    # a different one is.
+    api.flutter(presets.goland())
+    assert len(calls) == 2
+    api.flutter(with_wing(presets.goland(), mass=1.01 * float(cfg.wing.mass)))
+    assert len(calls) == 3
 
 
 @pytest.mark.parametrize(

@@ -208,7 +208,7 @@ def test_vary_one_value_cannot_span_a_range():
 
 
 def test_vary_one_value_at_one_point():
-    key, values = vary_values(argparse.Namespace(vary=["wing.mass", "40", "40", "1"]))
+    key, values = vary_values(["wing.mass", "40", "40", "1"])
     assert key == "wing.mass"
     assert values.tolist() == [40.0]
 

@@ -191,20 +191,20 @@ def test_a_long_batch_runs_in_chunks_with_progress(monkeypatch):
     program is replaced by one that hands its members back, to keep the test cheap.)"""
     calls: list[int] = []
 
-    def members_back(stacked, scheme, search, gradient):
+    def members_back(fn, stacked, shared, devices):
         calls.append(int(stacked["member"].shape[0]))
         return stacked, None
 
-    monkeypatch.setattr(batch, "_batch", members_back)
+    monkeypatch.setattr(batch, "over_members", members_back)
     monkeypatch.setattr(batch, "CHUNK", 2)
     heard: list[str] = []
     stacked = {"member": np.arange(5.0)}
-    out, _ = batch._in_chunks(stacked, 5, None, None, False, heard.append)
+    out, _ = batch._in_chunks(stacked, 5, None, 1, heard.append)
     np.testing.assert_array_equal(out["member"], np.arange(5.0))
     assert calls == [2, 2, 2]  # one shape, one compiled program
     assert heard == [f"batch: {k} of 5 members done" for k in (2, 4, 5)]
     calls.clear()
-    small, _ = batch._in_chunks({"member": np.arange(2.0)}, 2, None, None, False, heard.append)
+    small, _ = batch._in_chunks({"member": np.arange(2.0)}, 2, None, 1, heard.append)
     assert calls == [2] and len(heard) == 3  # at most CHUNK members: one call, no progress
 
 

@@ -68,12 +68,15 @@ def nearest(values: Complex[Array, " n"], targets: Complex[Array, " m"]) -> Arra
 def probe(system: PyTree, speed: Float[Array, ""]) -> Probe:
     """Eigenvalues of ``system.state_matrix(speed)`` with rates and resolutions."""
     h = _REL_STEP * speed
-    # One LAPACK call for both matrices: two batched calls in flight at once can deadlock
-    # XLA's CPU thread pool (see harwing_jax/__init__.py).
-    both = jnp.linalg.eigvals(
-        jnp.stack([system.state_matrix(speed), system.state_matrix(speed + h).T])
-    )
-    e, shifted = both[0], both[1]
+    # Two unbatched LAPACK calls, not one on a stack of both: jaxlib spreads a batched call
+    # over XLA's CPU thread pool and waits for it there, which deadlocks once every thread
+    # of that pool is such a waiting call (members sharded over as many CPU devices as
+    # cores, measured on 2 cores; see harwing_jax/__init__.py).
+    e = jnp.linalg.eigvals(system.state_matrix(speed))
+    # The second call after the first (the barrier joins them): under vmap both are
+    # batched, and two batched calls in flight at once deadlock the pool the same way.
+    e, later = jax.lax.optimization_barrier((e, system.state_matrix(speed + h)))
+    shifted = jnp.linalg.eigvals(later.T)
     d = shifted[nearest(shifted, e)] - e
     return Probe(
         speed=speed,
@@ -91,7 +94,13 @@ def noise(system: PyTree, speed: Float[Array, ""], lam: Complex[Array, ""]) -> F
     the stiffness study of the tests."""
     A = system.state_matrix(speed)
     flipped = A[::-1, ::-1]
-    others = jnp.linalg.eigvals(jnp.stack([A.T, flipped, flipped.T]))
+    # Unbatched calls one after another, as in :func:`probe`.
+    others = []
+    for B in (A.T, flipped, flipped.T):
+        if others:
+            others[-1], B = jax.lax.optimization_barrier((others[-1], B))
+        others.append(jnp.linalg.eigvals(B))
+    others = jnp.stack(others)
     spread = jnp.max(jnp.min(jnp.abs(others - lam), axis=1))
     return spread + 4.0 * _EPS * jnp.abs(lam)
 

@@ -13,5 +13,6 @@ from .schema import key_named as key_named
 from .schema import keys as keys
 from .schema import parse_name as parse_name
 from .validation import check_speed_range as check_speed_range
+from .validation import check_values as check_values
 from .validation import require_x64 as require_x64
 from .validation import validate as validate

@@ -17,7 +17,14 @@ from ..params import Config
 from ..rules import Real, require_x64
 from .schema import Key, keys
 
-__all__ = ["SPEED_HIGHEST", "SPEED_LOWEST", "check_speed_range", "require_x64", "validate"]
+__all__ = [
+    "SPEED_HIGHEST",
+    "SPEED_LOWEST",
+    "check_speed_range",
+    "check_values",
+    "require_x64",
+    "validate",
+]
 
 SPEED_LOWEST = 1e-6
 """The lowest speed (m/s) a flutter search may start at (``flutter.speed_min``)."""
@@ -166,6 +173,10 @@ def validate(cfg: Config) -> Config:
     if _passed.get(id(cfg)) is cfg:
         return cfg
     _require_concrete(cfg)
+    value = _value_key(cfg)
+    if value in _passed_values:
+        _passed[id(cfg)] = cfg
+        return cfg
     for k in keys():
         _check_field(k, cfg)
     _check_model(cfg.model)
@@ -173,4 +184,57 @@ def validate(cfg: Config) -> Config:
     _check_dampers(cfg)
     check_speed_range(cfg.flutter.speed_min, cfg.flutter.speed_max)
     _passed[id(cfg)] = cfg
+    _passed_values[value] = None
+    while len(_passed_values) > _VALUES_KEPT:
+        _passed_values.pop(next(iter(_passed_values)))
     return cfg
+
+
+_passed_values: dict[tuple, None] = {}
+"""Values of configurations that passed (the oldest dropped beyond _VALUES_KEPT): an equal
+configuration built anew (loaded again, or a study's member) is not checked again."""
+_VALUES_KEPT = 4096
+
+
+def _value_key(cfg: Config) -> tuple:
+    """Everything validation reads of ``cfg``, hashable: its structure (static settings
+    included) and every leaf's bytes, shape and dtype (about 30 microseconds)."""
+    leaves, treedef = jax.tree_util.tree_flatten(cfg)
+    values = []
+    for x in leaves:
+        a = np.asarray(x)
+        values.append((a.dtype.str, a.shape, a.tobytes()))
+    return treedef, tuple(values)
+
+
+CROSS_CHECKED = ("wing", "model")
+"""Sections whose keys the checks of :func:`validate` also read together (the section mass
+matrix, the aileron's terms): a study varying one of them validates every member whole."""
+
+
+def check_values(cfg: Config, name: str, values) -> None:
+    """Every value of the float key ``name`` (``section.key`` or ``section.key[i]``) checked
+    as ``cfg``'s own (``cfg`` valid): the key's rule, and for a damper position the
+    semispan. With a key outside :data:`CROSS_CHECKED` this is the whole of :func:`validate`
+    for ``cfg`` with the key at any one of the values, at a few microseconds a value."""
+    from .schema import parse_name
+
+    k, index = parse_name(name)
+    if k.section in CROSS_CHECKED:
+        raise ValueError(f"{name}: check members of a {k.section}.* study with validate")
+    base = np.array(k.get(cfg), dtype=np.float64) if index is not None else None
+    span = float(cfg.wing.semispan)
+    for value in np.asarray(values, dtype=np.float64).reshape(-1):
+        if base is None:
+            full = float(value)
+        else:
+            full = base.copy()
+            full[index] = value
+        if k.name == "control.design_speed" and _is_nan(full):
+            continue
+        k.rule.check(k.name, full, k.unit)
+        if k.name == "dampers.positions" and not 0 <= value <= span:
+            raise ValueError(
+                f"dampers.positions[{index}] = {_fmt(float(value))} is invalid: must lie in "
+                f"[0, {_fmt(span)}] m (the semispan)"
+            )

@@ -1,13 +1,14 @@
 """Flutter of many configurations at once: parameter studies and batched gradients.
 
-The members share one compiled program: their parameters are stacked along a leading axis
-and mapped over one after another (``jax.lax.map``), so memory is that of one member
-whatever their number, the search allocates no eigenvector buffers, and the per-call
-overhead of a Python loop (validation, dispatch) is paid once. Members are not vmapped:
-jaxlib 0.10 runs batched LAPACK kernels on the CPU intra-op pool, and two such calls in
-flight at once (as a vmapped search issues) deadlock it on a two-core machine; one member at
-a time issues one small LAPACK call at a time. Every member gets its own status; a
-numerical failure of one is reported in its ``reason`` and does not stop the others.
+The members share one compiled program: their parameters are stacked along a leading axis,
+the search allocates no eigenvector buffers, and the per-call overhead of a Python loop
+(validation, dispatch) is paid once. On one device the members are vmapped, CHUNK at a
+time; split over several devices (:mod:`.sharding`), every device maps over its share one
+member at a time (``jax.lax.map``): jaxlib 0.10 spreads a batched LAPACK call over XLA's
+CPU thread pool and waits for it there, so batched calls of two devices at once deadlock a
+pool with two threads, while unbatched calls never wait on it. Every member gets its own
+status; a numerical failure of one is reported in its ``reason`` and does not stop the
+others.
 """
 
 from __future__ import annotations
@@ -16,22 +17,22 @@ import dataclasses
 import math
 from collections.abc import Sequence
 
-import equinox as eqx
 import jax
-import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
 from .. import programs
-from ..config import flat_float_keys, parse_name, validate
+from ..config import check_values, flat_float_keys, parse_name, validate
+from ..config.validation import CROSS_CHECKED
 from ..model import compact_lag
 from ..params import Config
 from ..rules import Real, Reals, float_vector
 from ..status import Status
-from .prepare import host_only, resolve_scheme, resolve_search, state_count
+from .prepare import check_devices, host_only, resolve_scheme, resolve_search, state_count
 from .resources import check_memory
+from .sharding import over_members
 
-__all__ = ["BatchReport", "flutter_batch", "vary", "with_value"]
+__all__ = ["BatchReport", "MAX_GRID", "flutter_batch", "grid", "vary", "with_value"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,25 +62,31 @@ class BatchReport:
         return out
 
 
-@eqx.filter_jit
-def _batch(stacked, scheme, search, gradient: bool):
-    return jax.lax.map(lambda p: programs.analyse(p, scheme, search, gradient), stacked)
+def _members(stacked, shared):
+    scheme, search, gradient, vmapped = shared
+
+    def one(p):
+        return programs.analyse(p, scheme, search, gradient)
+
+    return jax.vmap(one)(stacked) if vmapped else jax.lax.map(one, stacked)
 
 
 CHUNK = 256
-"""Members per call of a long batch: progress is reported between calls, and every call
-but the last has this one shape (the last is padded to it), so one program serves all."""
+"""Members per device and call of a long batch: progress is reported between calls, and
+every call but the last has this one shape (the last is padded to it), so one program
+serves all."""
 
 
-def _in_chunks(stacked, n: int, scheme, search, gradient: bool, progress):
-    if n <= CHUNK:
-        return jax.device_get(_batch(stacked, scheme, search, gradient))
+def _in_chunks(stacked, n: int, shared, devices: int, progress):
+    per_call = CHUNK * devices * jax.process_count()
+    if n <= per_call:
+        return over_members(_members, stacked, shared, devices=devices)
     parts = []
-    for start in range(0, n, CHUNK):
-        stop = min(start + CHUNK, n)
-        index = np.minimum(np.arange(start, start + CHUNK), n - 1)  # pad with the last
+    for start in range(0, n, per_call):
+        stop = min(start + per_call, n)
+        index = np.minimum(np.arange(start, start + per_call), n - 1)  # pad with the last
         chunk = jtu.tree_map(lambda x: x[index], stacked)
-        out = jax.device_get(_batch(chunk, scheme, search, gradient))
+        out = over_members(_members, chunk, shared, devices=devices)
         parts.append(jtu.tree_map(lambda x: x[: stop - start], out))
         if progress:
             progress(f"batch: {stop} of {n} members done")
@@ -95,15 +102,19 @@ def flutter_batch(
     speed_min=None,
     speed_max=None,
     progress=None,
+    devices: int = 1,
 ) -> BatchReport:
     """Flutter and divergence of every configuration in ``configs`` (and, with
     ``gradient``, d(flutter speed)/d(key) for every float key of wing, air and dampers).
 
     The configurations must share their discretisation and search settings (the shapes of
-    the compiled program); their parameters may all differ. A batch of more than CHUNK
-    members runs CHUNK at a time, and ``progress(message)``, if given, hears of each."""
+    the compiled program); their parameters may all differ. The members are split over
+    ``devices`` devices of this process (and of every process of a distributed run,
+    :mod:`.sharding`); a batch of more than CHUNK members per device runs CHUNK per device
+    at a time, and ``progress(message)``, if given, hears of each call."""
     if isinstance(configs, Config) or not isinstance(configs, Sequence) or not configs:
         raise ValueError("configs: expected a non-empty list of Configs")
+    devices = check_devices(devices)
     first = configs[0]
     scheme = resolve_scheme(first, control)
     search = resolve_search(first, speed_min, speed_max)
@@ -116,18 +127,30 @@ def flutter_batch(
                 f"configs: member {i} differs from member 0 in its model, damper count or "
                 "search settings; a batch shares those"
             )
+    stacked = jtu.tree_map(
+        lambda *xs: np.stack([np.asarray(x, dtype=float) for x in xs]),
+        *[cfg.parameters for cfg in configs],
+    )
+    return _run(first, stacked, len(configs), scheme, search, gradient, progress, devices)
+
+
+def _run(first, stacked, n, scheme, search, gradient, progress, devices) -> BatchReport:
+    """The batch of ``n`` members ``stacked`` (validated, shaped like ``first``), reported."""
     check_memory(
         state_count(first, scheme, compact_lag(first.model)),
-        probes=len(configs),
-        what=f"a batch of {len(configs)}",
+        probes=n,
+        what=f"a batch of {n}",
         eigenvalues_only=True,
         count="configs",
     )
-    stacked = jtu.tree_map(
-        lambda *xs: jnp.asarray(np.stack([np.asarray(x, dtype=float) for x in xs])),
-        *[cfg.parameters for cfg in configs],
-    )
-    cps, grads = _in_chunks(stacked, len(configs), scheme, search, gradient, progress)
+    # On one device the members are vmapped (each eigen-solve one batched LAPACK call for
+    # all of them: 1.3 s for 256 random designs against 1.6-1.9 s mapped one after another
+    # and 1.7 s for a loop of calls, measured); split over several, each device maps over
+    # its own one at a time, because batched calls of two CPU devices at once deadlock the
+    # CPU thread pool (see harwing_jax/analysis/spectrum.py); GPUs vmap.
+    vmapped = devices * jax.process_count() == 1 or jax.default_backend() != "cpu"
+    shared = (scheme, search, gradient, vmapped)
+    cps, grads = _in_chunks(stacked, n, shared, devices, progress)
     f_status = [Status(int(x)) for x in cps.flutter_status]
     d_status = [Status(int(x)) for x in cps.divergence_status]
     found = [st == Status.FOUND for st in f_status]
@@ -198,11 +221,86 @@ def vary(
     speed_min=None,
     speed_max=None,
     progress=None,
+    devices: int = 1,
 ) -> BatchReport:
     """A parameter study: the flutter of ``cfg`` with the float key ``name`` at each value
     (every value is validated as the key's own)."""
-    values = float_vector("values", values)
-    configs = [with_value(cfg, name, float(v)) for v in values]
+    return grid(
+        cfg,
+        {name: values},
+        control,
+        gradient=gradient,
+        speed_min=speed_min,
+        speed_max=speed_max,
+        progress=progress,
+        devices=devices,
+    )
+
+
+MAX_GRID = 2**20
+"""Most members of one grid (the configurations are built on the host, a few kB each)."""
+
+
+@host_only
+def grid(
+    cfg: Config,
+    axes: dict,
+    control="none",
+    *,
+    gradient: bool = False,
+    speed_min=None,
+    speed_max=None,
+    progress=None,
+    devices: int = 1,
+) -> BatchReport:
+    """A design grid: the flutter of ``cfg`` at every combination of the values of
+    ``axes`` (``{"section.key": values}``, the first key varying slowest), members in that
+    order (C order of the grid's shape)."""
+    if not isinstance(axes, dict) or not axes:
+        raise ValueError("axes: expected a non-empty {'section.key': values} dict")
+    names = list(axes)
+    for name in names:
+        if not isinstance(name, str):
+            raise ValueError(f"name: expected a 'section.key' string, got {name!r}")
+    columns = [
+        float_vector("values" if len(names) == 1 else f"values of {name}", axes[name])
+        for name in names
+    ]
+    size = math.prod(len(c) for c in columns)
+    if size > MAX_GRID:
+        raise ValueError(f"axes: {size} members is too many; at most {MAX_GRID} in one grid")
+    mesh = np.meshgrid(*columns, indexing="ij")
+    points = np.stack([m.reshape(-1) for m in mesh], axis=1)
+    if any(parse_name(name)[0].section in CROSS_CHECKED for name in names):
+        # Keys the section checks read together: every member validated whole.
+        configs = []
+        for point in points:
+            member = cfg
+            for name, value in zip(names, point, strict=True):
+                member = with_value(member, name, float(value))
+            configs.append(member)
+    else:
+        # Validated once for the base and once a value (the keys' own rules, which are
+        # all that validation reads of them), the members stacked straight from the base:
+        # a Config a member costs about 2 ms on the host, as much as its flutter search.
+        devices = check_devices(devices)
+        validate(cfg)
+        for name, column in zip(names, columns, strict=True):
+            with_value(cfg, name, float(column[0]))  # the name's shape (a list needs [i])
+            check_values(cfg, name, column)
+        scheme = resolve_scheme(cfg, control)
+        search = resolve_search(cfg, speed_min, speed_max)
+        stacked = jtu.tree_map(
+            lambda x: np.repeat(np.asarray(x, dtype=float)[None], size, axis=0), cfg.parameters
+        )
+        for name, column in zip(names, points.T, strict=True):
+            key, index = parse_name(name)
+            leaf = key.get(stacked)
+            if index is None:
+                leaf[:] = column
+            else:
+                leaf[:, index] = column
+        return _run(cfg, stacked, size, scheme, search, gradient, progress, devices)
     return flutter_batch(
         configs,
         control,
@@ -210,4 +308,5 @@ def vary(
         speed_min=speed_min,
         speed_max=speed_max,
         progress=progress,
+        devices=devices,
     )

@@ -45,7 +45,15 @@ from ..status import Status
 from .api import flutter
 from .design_budget import least_budget
 from .design_checks import OBJECTIVES, check_budget, check_request, parse_variables
-from .prepare import NumericalFailure, check_speed, host_only, resolve_scheme, resolve_search
+from .prepare import (
+    NumericalFailure,
+    check_devices,
+    check_speed,
+    host_only,
+    resolve_scheme,
+    resolve_search,
+)
+from .sharding import over_members
 from .timedomain import semi_active_flutter
 
 __all__ = [
@@ -154,10 +162,16 @@ def space_of(cfg: Config, variables, budget) -> DesignSpace:
     )
 
 
-_begin = eqx.filter_jit(
-    lambda problem, settings, xs: jax.lax.map(lambda x: begin(problem, settings, x), xs)
-)
-_advance = eqx.filter_jit(advance)
+def _begin_members(xs, shared):
+    problem, settings = shared
+    return jax.lax.map(lambda x: begin(problem, settings, x), xs)
+
+
+def _advance_members(states, shared):
+    problem, settings, chunk = shared
+    return advance(problem, settings, states, chunk)
+
+
 evaluate_many = eqx.filter_jit(
     lambda problem, xs: jax.lax.map(
         lambda x: problem.objective(problem.space.set(problem.parameters, x)), xs
@@ -165,13 +179,16 @@ evaluate_many = eqx.filter_jit(
 )
 
 
-def _run_starts(problem, settings, xs, progress, label=""):
-    states = _begin(problem, settings, jnp.asarray(xs))
+def _run_starts(problem, settings, xs, progress, label="", devices=1):
+    # The starts split over devices (and processes): the state goes back to the host
+    # between chunks for the progress line, a few kB a start.
+    states = over_members(_begin_members, np.asarray(xs), (problem, settings), devices=devices)
     sign = 1.0 if problem.objective.maximise else -1.0
-    while not bool(jnp.all(states.converged)):
-        states = _advance(problem, settings, states, CHUNK)
+    while not bool(np.all(states.converged)):
+        shared = (problem, settings, CHUNK)
+        states = over_members(_advance_members, states, shared, devices=devices)
         if progress is not None:
-            done = int(jnp.sum(jnp.where(states.converged, settings.steps, states.step)))
+            done = int(np.sum(np.where(states.converged, settings.steps, states.step)))
             total = settings.steps * xs.shape[0]
             values = np.asarray(states.best.value) * sign
             best = np.nanmax(np.where(np.isfinite(values), values, -np.inf)) * sign
@@ -180,7 +197,7 @@ def _run_starts(problem, settings, xs, progress, label=""):
                 f"{label}[{bar:<20}] {done}/{total} steps, best {problem.objective.name} "
                 f"{best:.6g} {problem.objective.unit}".rstrip()
             )
-    return jax.device_get(states)
+    return states
 
 
 def _flutter_of(cfg: Config, space: DesignSpace, x, control: str, nonlinear: bool = True):
@@ -237,8 +254,11 @@ def optimize(
     method: str | None = None,
     settings: OptimizerSettings | None = None,
     progress: Callable[[str], None] | None = None,
+    devices: int = 1,
 ) -> OptimizeReport:
-    """Optimise the damper design of ``cfg`` (see the module docstring for the problems)."""
+    """Optimise the damper design of ``cfg`` (see the module docstring for the problems);
+    the starts split over ``devices`` devices (of every process of a distributed run)."""
+    devices = check_devices(devices)
     variables = parse_variables(variables)
     # A time-domain evaluation costs about a second (8 runs of 4 s and their tangents)
     # where a flutter search costs milliseconds: fewer starts and steps by default.
@@ -300,7 +320,7 @@ def optimize(
         problem, space = build(b)
         x0 = np.asarray(space.get(parameters))
         xs = spread_starts(space, np.asarray(space.project(jnp.asarray(x0))), starts, seed)
-        states = _run_starts(problem, settings, xs, progress, label)
+        states = _run_starts(problem, settings, xs, progress, label, devices)
         return problem, space, xs, states
 
     trials = None

@@ -134,8 +134,9 @@ def check_speeds(speeds, *, positive_because: str | None = None) -> np.ndarray:
 
 
 def check_devices(devices) -> int:
-    """A count of the JAX devices visible to this process."""
-    available = len(jax.devices())
+    """A count of the JAX devices of this process (a distributed run uses that many of
+    every process's)."""
+    available = jax.local_device_count()
     if (
         isinstance(devices, bool)
         or not isinstance(devices, numbers.Integral)
@@ -143,6 +144,7 @@ def check_devices(devices) -> int:
     ):
         raise ValueError(
             f"devices = {devices!r} is invalid: must be an integer in [1, {available}] "
-            "(the JAX devices visible to this process)"
+            "(the JAX devices of this process; on the CPU, JAX shows one unless "
+            "JAX_NUM_CPU_DEVICES=N is set before it starts)"
         )
     return int(devices)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import runs
-from .common import add_common, add_range, design, load, progress, write
-from .ranges import sweep_speeds, vary_values
+from .common import add_common, add_parallel, add_range, design, load, progress, write
+from .ranges import sweep_speeds, vary_axes
 
 __all__ = ["COMMANDS", "add_parsers"]
 
@@ -32,10 +32,13 @@ def add_parsers(sub, scheme_names) -> None:
     p.add_argument(
         "--vary",
         nargs=4,
+        action="append",
         metavar=("KEY", "START", "STOP", "N"),
         help="a parameter study: the flutter speed at N values of the float KEY "
-        "(section.key or section.key[i]) from START to STOP, in one program",
+        "(section.key or section.key[i]) from START to STOP, in one program; repeated, "
+        "a design grid over every combination (the first KEY varying slowest)",
     )
+    add_parallel(p, "members of --vary")
 
     p = sub.add_parser("sweep", help="eigenvalues against speed, with figures")
     add_common(p)
@@ -61,22 +64,41 @@ def add_parsers(sub, scheme_names) -> None:
 
 
 def cmd_vary(args, cfg) -> dict:
-    from ...services.batch import vary
+    from ...services.batch import grid
 
-    key, values = vary_values(args)
-    rep = vary(cfg, key, values, args.control, gradient=args.gradient, progress=progress)
-    progress(f"{len(values)} values of {key}: {sum(rep.found)} with a flutter point")
-    result = {"preset": cfg.name, "key": key, "values": values.tolist(), **rep.to_dict()}
+    axes = vary_axes(args)
+    keys = list(axes)
+    rep = grid(
+        cfg, axes, args.control, gradient=args.gradient, progress=progress, devices=args.devices
+    )
+    progress(f"{len(rep.found)} members: {sum(rep.found)} with a flutter point")
+    shape = [len(v) for v in axes.values()]
+    if len(keys) == 1:
+        key, values = keys[0], axes[keys[0]]
+        result = {"preset": cfg.name, "key": key, "values": values.tolist(), **rep.to_dict()}
+    else:
+        values = None
+        result = {
+            "preset": cfg.name,
+            "keys": keys,
+            "values": {k: v.tolist() for k, v in axes.items()},
+            "shape": shape,
+            **rep.to_dict(),
+        }
+    result["devices"] = args.devices
     if args.out:
-        from ...config import parse_name
-        from ..plots import save_vary_figure
-
         speeds = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
-        unit = parse_name(key)[0].unit
-        label = f"{key} ({unit})" if unit else key
-        fig = save_vary_figure(args.out, label, values, speeds, title=cfg.name)
-        result["figures"] = [fig.name]
-        write(args.out, cfg, result, values=values, flutter_speed_m_s=speeds)
+        arrays = {f"values_{i}": v for i, v in enumerate(axes.values())}
+        if values is not None:
+            from ...config import parse_name
+            from ..plots import save_vary_figure
+
+            unit = parse_name(key)[0].unit
+            label = f"{key} ({unit})" if unit else key
+            fig = save_vary_figure(args.out, label, values, speeds, title=cfg.name)
+            result["figures"] = [fig.name]
+            arrays = {"values": values}
+        write(args.out, cfg, result, flutter_speed_m_s=speeds.reshape(shape), **arrays)
     return result
 
 
@@ -88,6 +110,11 @@ def cmd_flutter(args) -> dict:
     cfg = load(args)
     if args.vary:
         return cmd_vary(args, cfg)
+    if args.devices != 1:
+        raise ValueError(
+            "--devices: a single flutter search runs on one device; it splits "
+            "the members of --vary"
+        )
     if args.control in NONLINEAR_NAMES:
         return runs.flutter_nonlinear(args, cfg)
     if args.gradient:

@@ -156,6 +156,22 @@ def _watch_signals(command: str):
     return stop
 
 
+def _join(args) -> bool:
+    """Join a run of several processes where the flags or the environment ask for one;
+    whether this process is the one that prints and writes ``--out``."""
+    if not hasattr(args, "coordinator"):
+        return True
+    from ...services import sharding
+
+    setup = sharding.initialize(args.coordinator, args.num_processes, args.process_id)
+    if setup is None:
+        return True
+    progress(f"process {setup.process_id} of {setup.num_processes} ({setup.coordinator})")
+    if not sharding.is_lead():
+        args.out = None
+    return sharding.is_lead()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     import jax
@@ -165,6 +181,11 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()
     t0 = time.perf_counter()
+    try:
+        lead = _join(args)
+    except ValueError as e:
+        print(f"harwing {args.command}: {_message(e, args)}", file=sys.stderr)
+        return exit_code(e)
     terminated = []
 
     def on_sigterm(signum, frame):  # unwinds like Ctrl-C, so --out's staging is removed
@@ -191,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_TERMINATED
     from ..io import jsonable
 
+    if not lead:  # the lead process prints and writes; the others only computed
+        return 0
     if getattr(args, "out", None):
         progress(f"wrote {args.out}")
     result = jsonable(result)

@@ -30,6 +30,7 @@ __all__ = [
     "Once",
     "Parser",
     "add_common",
+    "add_parallel",
     "add_range",
     "design",
     "exit_code",
@@ -49,6 +50,9 @@ FLAGS = {
     "flutter.speed_min": "--speed-min",
     "flutter.speed_max": "--speed-max",
     "devices": "--devices",
+    "coordinator": "--coordinator",
+    "num_processes": "--num-processes",
+    "process_id": "--process-id",
     "target_speed": ("--target-flutter-speed", "--target-speed"),
     "amplitude": "--amplitude",
     "frequency": "--frequency",
@@ -121,6 +125,29 @@ def add_common(p: argparse.ArgumentParser, default_preset: str = "hu-zhou-2007")
         type=out_dir,
         help="write figures, arrays.npz, result.json and the resolved config.toml into DIR; "
         + OUT_RULE.replace("%", "%%"),
+    )
+
+
+def add_parallel(p: argparse.ArgumentParser, what: str) -> None:
+    """``--devices`` and the flags of a run over several processes (or hosts)."""
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=1,
+        help=f"split the {what} over N devices of this process (on the CPU, JAX shows one "
+        "device unless JAX_NUM_CPU_DEVICES=N is set; default 1)",
+    )
+    p.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="several processes: process 0's address (or HARWING_COORDINATOR); with "
+        "--num-processes and --process-id, every process takes its share of the members",
+    )
+    p.add_argument(
+        "--num-processes", type=int, help="several processes: how many (HARWING_NUM_PROCESSES)"
+    )
+    p.add_argument(
+        "--process-id", type=int, help="several processes: this one's, from 0 (HARWING_PROCESS_ID)"
     )
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import add_common, load, progress, write
+from .common import add_common, add_parallel, load, progress, write
 
 __all__ = ["COMMANDS", "add_parsers"]
 
@@ -79,6 +79,7 @@ def add_parsers(sub) -> None:
         help="passive (viscous dampers; default) or clipped (MR dampers; time-energy, its "
         "default)",
     )
+    add_parallel(p, "starts")
 
 
 def cmd_optimize(args) -> dict:
@@ -104,8 +105,9 @@ def cmd_optimize(args) -> dict:
         seed=args.seed,
         method=args.method,
         progress=progress,
+        devices=args.devices,
     )
-    result = {"preset": cfg.name, **rep.to_dict()}
+    result = {"preset": cfg.name, **rep.to_dict(), "devices": args.devices}
     gained = (rep.optimized.flutter_speed_m_s, rep.initial.flutter_speed_m_s)
     if None not in gained:
         result["flutter_speed_gain_m_s"] = gained[0] - gained[1]

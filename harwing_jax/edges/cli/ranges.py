@@ -9,7 +9,7 @@ import numpy as np
 from ...config.validation import SPEED_HIGHEST, SPEED_LOWEST
 from ...rules import quoted, shorten
 
-__all__ = ["MAP_POINTS", "MAX_POINTS", "map_speeds", "sweep_speeds", "vary_values"]
+__all__ = ["MAP_POINTS", "MAX_POINTS", "map_speeds", "sweep_speeds", "vary_axes", "vary_values"]
 
 MAX_POINTS = 100_000
 """The most values a ``--vary`` study or speeds a ``--speeds`` grid may have."""
@@ -29,12 +29,29 @@ def _count(flag: str, text, lo: int) -> int:
     return n
 
 
-def vary_values(args):
-    """KEY and the N values from START to STOP of ``--vary KEY START STOP N``.
+def vary_axes(args) -> dict:
+    """``{KEY: values}`` of every ``--vary KEY START STOP N`` (a design grid when there are
+    several, the first varying slowest), at most MAX_POINTS members in all."""
+    axes = {}
+    for spec in args.vary:
+        key, values = vary_values(spec)
+        if key in axes:
+            raise ValueError(f"--vary: {key} given twice; give each key once")
+        axes[key] = values
+    members = math.prod(len(v) for v in axes.values())
+    if members > MAX_POINTS:
+        raise ValueError(
+            f"--vary: the grid has {members} members, more than {MAX_POINTS}; use fewer values"
+        )
+    return axes
+
+
+def vary_values(spec):
+    """KEY and the N values from START to STOP of one ``--vary KEY START STOP N``.
 
     N = 1 is one value, so it needs START = STOP: with START != STOP it could span neither
     end, and taking START alone would drop STOP silently."""
-    key, start, stop, n = args.vary
+    key, start, stop, n = spec
     try:
         start, stop = float(start), float(stop)
     except ValueError:
