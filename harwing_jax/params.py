@@ -290,14 +290,20 @@ class Config(eqx.Module):
 
     @property
     def parameters(self) -> Parameters:
-        return Parameters(
-            wing=self.wing,
-            air=self.air,
-            model=self.model,
-            dampers=self.dampers,
-            mr=self.mr,
-            control=self.control,
-        )
+        # Built once per Config (a few hundred microseconds each, and every service asks
+        # several times a call); the Config is immutable, so the cached one stays right.
+        cached = self.__dict__.get("_parameters")
+        if cached is None:
+            cached = Parameters(
+                wing=self.wing,
+                air=self.air,
+                model=self.model,
+                dampers=self.dampers,
+                mr=self.mr,
+                control=self.control,
+            )
+            object.__setattr__(self, "_parameters", cached)
+        return cached
 
 
 PARAMETER_SECTIONS = tuple(f.name for f in dataclasses.fields(Parameters))

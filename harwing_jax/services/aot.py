@@ -77,15 +77,29 @@ def call(name: str, fn: Callable, args: Any, static: tuple, out_like: Any) -> An
     """
     flat, treedef = jtu.tree_flatten(args)
     out_def = jtu.tree_structure(out_like)
-    key = _key(name, static, treedef, flat)
-    if key not in _LOADED:
-        _LOADED[key] = _compiled(key, fn, static, treedef, flat, out_def.num_leaves)
-    leaves = _LOADED[key](*flat)
+    shapes = tuple((np.shape(x), np.asarray(x).dtype.str) for x in flat)
+    try:
+        # A call with the same name, settings and shapes as an earlier one in this process
+        # finds its program here, without hashing the sources and settings again.
+        memo = (name, static, treedef, shapes)
+        program = _BY_CALL.get(memo)
+    except TypeError:  # unhashable settings: the digest below is the key
+        memo, program = None, None
+    if program is None:
+        key = _key(name, static, treedef, flat)
+        if key not in _LOADED:
+            _LOADED[key] = _compiled(key, fn, static, treedef, flat, out_def.num_leaves)
+        program = _LOADED[key]
+        if memo is not None:
+            _BY_CALL[memo] = program
+    leaves = program(*flat)
     return jtu.tree_unflatten(out_def, list(leaves))
 
 
 _LOADED: dict[str, Callable] = {}
-"""Programs already loaded in this process."""
+"""Programs already loaded in this process, by their cache key."""
+_BY_CALL: dict[tuple, Callable] = {}
+"""The same programs by (name, settings, structure, shapes) of the calls that used them."""
 
 
 def _compiled(key, fn, static, treedef, flat, n_out):
