@@ -43,6 +43,7 @@ from ..services import api
 from ..services.batch import vary, with_value
 from ..services.sweep import sweep
 from . import baseline_numpy, benchmark_optimize
+from .benchmark_scale import members_row, sharded_grid_row
 from .benchmark_time import batched_time, closed_loop_run, median_time, timed
 
 __all__ = ["run"]
@@ -63,6 +64,10 @@ BASELINES = {
     "batched": "a loop of grid + brentq, one per configuration (modal matrices)",
     "large_model": "grid + brentq on the modal matrices of the large model",
     "large_model_strip_form": "grid + brentq on the large model's strip-form matrices",
+    "batched_members": "a Python loop over the jitted single-design program (value and "
+    "gradient), against one vmapped program, for random passive designs",
+    "sharded_grid": "the same design grid (dampers.positions[0] x dampers.viscous_size[1], "
+    "passive) on one CPU device",
     "closed_loop": "solve_ivp RK45 per sample period, NumPy right-hand side, LQG fixed beforehand",
     "batched_time": "this code's own single-speed program called once per speed",
     **benchmark_optimize.BASELINES,
@@ -175,6 +180,22 @@ def _large(cfg, n_strips, repeats, lag=None):
     return _flutter_speed(big, repeats, lag)
 
 
+def _eigen_floor(cfg, repeats: int = 200) -> dict:
+    """Microseconds of one 16 x 16 eigen-solve of the modal state matrix: NumPy per call,
+    and JAX's inside a compiled loop (the unit a flutter search is made of)."""
+    import jax
+    import jax.numpy as jnp
+
+    A0, A1, A2 = _matrices(cfg)
+    U = np.linspace(5.0, 40.0, repeats)
+    stack = A0 + U[:, None, None] * A1 + (U * U)[:, None, None] * A2
+    numpy_s = median_time(lambda: [np.linalg.eigvals(a) for a in stack[:50]], 5) / 50
+    solves = jax.jit(lambda s: jax.lax.map(jnp.linalg.eigvals, s))
+    arr = jnp.asarray(stack)
+    jax_s = median_time(lambda: solves(arr).block_until_ready(), 5) / repeats
+    return {"numpy_us": 1e6 * numpy_s, "jax_us": 1e6 * jax_s, "states": int(A0.shape[0])}
+
+
 def _wall(cmd, env) -> tuple[float, str]:
     t = time.perf_counter()
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
@@ -262,6 +283,14 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     n_values = 100 if quick else 1000
     progress(f"{n_values} configurations")
     row("batched", _batched(cfg, n_values, repeats))
+    n_members = 64 if quick else 256
+    progress(f"{n_members} random designs: vmapped, mapped, and a loop of calls")
+    members = members_row(n_members)
+    times["batched_members"] = {"baseline": members["loop_s"], "harwing": members["vmap_s"]}
+    n_grid = 256 if quick else 1024
+    progress(f"a design grid of {n_grid} members on 4 CPU devices against one")
+    grid = sharded_grid_row(n_grid)
+    times["sharded_grid"] = {"baseline": grid["devices_1_s"], "harwing": grid["devices_4_s"]}
     n_strips = 160 if quick else 320
     progress(f"large model ({n_strips} strips)")
     row("large_model", _large(cfg, n_strips, max(1, repeats // 5)))
@@ -291,6 +320,9 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
             "after": api.flutter(cfg).eigen_solves,
         },
         "batched_values": n_values,
+        "batched_members": members,
+        "sharded_grid": grid,
+        "eigen_solve_floor": _eigen_floor(cfg),
         "batched_time_speeds": n_time,
         "vary_peak_memory_gib": vary_gib,
         "large_model_strips": n_strips,
