@@ -224,3 +224,35 @@ def test_cli_devices_refusals():
         "2",
     )
     assert_invalid(run, "given twice")
+
+
+def test_grid_cli_json_arrays_and_figure(tmp_path):
+    from helpers import assert_png, harwing_ok
+
+    out = tmp_path / "grid"
+    r = harwing_ok(
+        "flutter",
+        "--vary",
+        "air.density",
+        "1.0",
+        "1.4",
+        "3",
+        "--vary",
+        "dampers.viscous_size[1]",
+        "1",
+        "2",
+        "2",
+        "--control",
+        "passive",
+        "--out",
+        str(out),
+        "--json",
+    )
+    assert r["keys"] == ["air.density", "dampers.viscous_size[1]"]
+    assert r["shape"] == [3, 2] and len(r["flutter_speed_m_s"]) == 6
+    assert r["figures"] == ["grid.png"]
+    assert_png(out / "grid.png")
+    arrays = np.load(out / "arrays.npz")
+    assert arrays["flutter_speed_m_s"].shape == (3, 2)
+    np.testing.assert_allclose(arrays["flutter_speed_m_s"].reshape(-1), r["flutter_speed_m_s"])
+    np.testing.assert_allclose(arrays["values_0"], [1.0, 1.2, 1.4])

@@ -13,7 +13,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import equinox as eqx
 import jax
@@ -23,6 +22,7 @@ import numpy as np
 from .. import presets, programs
 from ..services import batch
 from ..services.prepare import resolve_scheme, resolve_search
+from .benchmark_time import best_time
 
 __all__ = ["GRID_AXES", "members_row", "sharded_grid_row"]
 
@@ -46,8 +46,9 @@ def _designs(n: int, seed: int = 0):
 
 
 def members_row(n: int = 256, repeats: int = 3) -> dict:
-    """Seconds for n random designs' flutter speed and full gradient: one vmapped program,
-    one ``lax.map`` program, and a Python loop over the jitted single function."""
+    """Least seconds of ``repeats`` for n random designs' flutter speed and full gradient:
+    one vmapped program, one ``lax.map`` program, and a Python loop over the jitted single
+    function."""
     cfg, stacked = _designs(n)
     scheme, search = resolve_scheme(cfg, "passive"), resolve_search(cfg)
 
@@ -63,15 +64,6 @@ def members_row(n: int = 256, repeats: int = 3) -> dict:
         out = [single(m) for m in members]
         return jax.block_until_ready(out)
 
-    def best(fn):
-        fn()
-        times = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t)
-        return min(times)
-
     a = np.asarray(jax.device_get(vmapped(stacked))[0].flutter_speed)
     b = np.asarray([np.asarray(r[0].flutter_speed) for r in loop()])
     if not np.array_equal(np.isnan(a), np.isnan(b)) or not np.allclose(
@@ -80,9 +72,9 @@ def members_row(n: int = 256, repeats: int = 3) -> dict:
         raise FloatingPointError("benchmark: vmapped members disagree with the loop")
     return {
         "members": n,
-        "vmap_s": best(lambda: jax.block_until_ready(vmapped(stacked))),
-        "lax_map_s": best(lambda: jax.block_until_ready(mapped(stacked))),
-        "loop_s": best(loop),
+        "vmap_s": best_time(lambda: jax.block_until_ready(vmapped(stacked)), repeats),
+        "lax_map_s": best_time(lambda: jax.block_until_ready(mapped(stacked)), repeats),
+        "loop_s": best_time(loop, repeats),
     }
 
 
@@ -96,13 +88,10 @@ def _grid_times(n: int, repeats: int) -> dict:
     cfg = presets.hu_zhou_2007()
     out, speeds = {}, {}
     for devices in (1, 4):
-        batch.grid(cfg, axes, "passive", devices=devices)  # compile
-        times = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            rep = batch.grid(cfg, axes, "passive", devices=devices)
-            times.append(time.perf_counter() - t)
-        out[f"devices_{devices}_s"] = min(times)
+        rep = batch.grid(cfg, axes, "passive", devices=devices)
+        out[f"devices_{devices}_s"] = best_time(
+            lambda d=devices: batch.grid(cfg, axes, "passive", devices=d), repeats
+        )
         speeds[devices] = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
     a, b = speeds[1], speeds[4]
     same = np.array_equal(np.isnan(a), np.isnan(b)) and np.allclose(

@@ -41,6 +41,18 @@ def median_time(fn, repeats: int, warm_up: bool = True) -> float:
     return statistics.median(times)
 
 
+def best_time(fn, repeats: int) -> float:
+    """The least seconds of ``repeats`` calls of ``fn``, after one untimed call: for rows
+    of whole batches, timed a few times each."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
 def timed(fn, repeats: int = 1):
     """(first result, median seconds over ``repeats`` calls, the first included): for the
     baselines, which compile nothing, so that the run that is checked is a timed run."""

@@ -332,6 +332,22 @@ def save_vary_figure(
     return write_figure(pathlib.Path(out_dir) / "vary.png", fig, dpi)
 
 
+def save_grid_figure(
+    out_dir, labels, x: ArrayLike, y: ArrayLike, flutter_speed: ArrayLike, *, title: str = ""
+) -> pathlib.Path:
+    """The flutter speed over a two-key design grid (``flutter_speed`` of shape (len(x),
+    len(y)), NaN where none was found, shown blank) as ``grid.png``."""
+    speeds = np.asarray(flutter_speed, dtype=float)
+    fig = Figure(figsize=(6.4, 5.0), layout="constrained")
+    ax = fig.subplots()
+    mesh = ax.pcolormesh(np.asarray(x), np.asarray(y), speeds.T, shading="nearest")
+    fig.colorbar(mesh, ax=ax, label="flutter speed (m/s)")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(title)
+    return write_figure(pathlib.Path(out_dir) / "grid.png", fig, 130)
+
+
 def damper_loop_figure(results_by_voltage, *, title: str = "") -> Figure:
     """Steady hysteresis loops of one MR damper (``harwing damper-loop``): force against
     stroke and against stroke rate, one line per command voltage.

@@ -77,8 +77,19 @@ every call but the last has this one shape (the last is padded to it), so one pr
 serves all."""
 
 
-def _in_chunks(stacked, n: int, shared, devices: int, progress):
-    per_call = CHUNK * devices * jax.process_count()
+VMAP_BYTES = 2**28
+"""Bytes of state matrices a vmapped call may hold at once (eight n x n complex
+temporaries a member): large models vmap fewer members a call."""
+
+
+def vmapped_chunk(n_states: int) -> int:
+    """Members per vmapped call for systems of ``n_states`` states: CHUNK (256) for the
+    default wing's 16, 4 for the strip form of 320 strips (648)."""
+    return max(1, min(CHUNK, VMAP_BYTES // (8 * 16 * n_states**2)))
+
+
+def _in_chunks(stacked, n: int, shared, devices: int, progress, chunk: int | None = None):
+    per_call = (CHUNK if chunk is None else chunk) * devices * jax.process_count()
     if n <= per_call:
         return over_members(_members, stacked, shared, devices=devices)
     parts = []
@@ -150,7 +161,9 @@ def _run(first, stacked, n, scheme, search, gradient, progress, devices) -> Batc
     # CPU thread pool (see harwing_jax/analysis/spectrum.py); GPUs vmap.
     vmapped = devices * jax.process_count() == 1 or jax.default_backend() != "cpu"
     shared = (scheme, search, gradient, vmapped)
-    cps, grads = _in_chunks(stacked, n, shared, devices, progress)
+    states = state_count(first, scheme, compact_lag(first.model))
+    chunk = vmapped_chunk(states) if vmapped else None
+    cps, grads = _in_chunks(stacked, n, shared, devices, progress, chunk)
     f_status = [Status(int(x)) for x in cps.flutter_status]
     d_status = [Status(int(x)) for x in cps.divergence_status]
     found = [st == Status.FOUND for st in f_status]

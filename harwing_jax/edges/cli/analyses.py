@@ -87,17 +87,23 @@ def cmd_vary(args, cfg) -> dict:
         }
     result["devices"] = args.devices
     if args.out:
+        from ...config import parse_name
+        from ..plots import save_grid_figure, save_vary_figure
+
         speeds = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
         arrays = {f"values_{i}": v for i, v in enumerate(axes.values())}
+        units = [parse_name(k)[0].unit for k in keys]
+        labels = [f"{k} ({u})" if u else k for k, u in zip(keys, units, strict=True)]
         if values is not None:
-            from ...config import parse_name
-            from ..plots import save_vary_figure
-
-            unit = parse_name(key)[0].unit
-            label = f"{key} ({unit})" if unit else key
-            fig = save_vary_figure(args.out, label, values, speeds, title=cfg.name)
+            fig = save_vary_figure(args.out, labels[0], values, speeds, title=cfg.name)
             result["figures"] = [fig.name]
             arrays = {"values": values}
+        elif len(keys) == 2:
+            columns = list(axes.values())
+            fig = save_grid_figure(
+                args.out, labels, *columns, speeds.reshape(shape), title=cfg.name
+            )
+            result["figures"] = [fig.name]
         write(args.out, cfg, result, flutter_speed_m_s=speeds.reshape(shape), **arrays)
     return result
 
