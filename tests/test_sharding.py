@@ -1,7 +1,8 @@
 """Batches split over devices and processes (:mod:`harwing_jax.services.sharding`).
 
 The sharded runs need several JAX devices, which a CPU process shows only when told before
-JAX starts, so they run in child processes with ``JAX_NUM_CPU_DEVICES=4`` (on the two cores
+JAX starts, so they run in child processes with
+``XLA_FLAGS=--xla_force_host_platform_device_count=4`` (on the two cores
 of the CI machine), each under a timeout: a deadlock of the CPU thread pool fails the test
 instead of hanging the suite. The two-process test starts two ``harwing`` processes joined
 by ``jax.distributed`` on localhost.
@@ -62,7 +63,9 @@ SHARDED = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def sharded():
-    env = dict(os.environ, JAX_NUM_CPU_DEVICES="4")
+    # The issue's recipe; JAX_NUM_CPU_DEVICES=4 does the same (the benchmark uses that).
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env.pop("JAX_NUM_CPU_DEVICES", None)
     run = subprocess.run(
         [sys.executable, "-c", SHARDED],
         env=env,
