@@ -33,6 +33,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 __all__ = [
     "AXIS",
     "DistributedSetup",
+    "ENVIRONMENT",
     "device_mesh",
     "initialize",
     "is_lead",
