@@ -70,11 +70,14 @@ def members_row(n: int = 256, repeats: int = 3) -> dict:
         a[~np.isnan(a)], b[~np.isnan(b)], rtol=1e-12
     ):
         raise FloatingPointError("benchmark: vmapped members disagree with the loop")
+    # The check above compiled the vmapped program and the single one.
     return {
         "members": n,
-        "vmap_s": best_time(lambda: jax.block_until_ready(vmapped(stacked)), repeats),
+        "vmap_s": best_time(
+            lambda: jax.block_until_ready(vmapped(stacked)), repeats, warm_up=False
+        ),
         "lax_map_s": best_time(lambda: jax.block_until_ready(mapped(stacked)), repeats),
-        "loop_s": best_time(loop, repeats),
+        "loop_s": best_time(loop, repeats, warm_up=False),
     }
 
 
@@ -88,9 +91,11 @@ def _grid_times(n: int, repeats: int) -> dict:
     cfg = presets.hu_zhou_2007()
     out, speeds = {}, {}
     for devices in (1, 4):
-        rep = batch.grid(cfg, axes, "passive", devices=devices)
+        rep = batch.grid(cfg, axes, "passive", devices=devices)  # compiles; checked below
         out[f"devices_{devices}_s"] = best_time(
-            lambda d=devices: batch.grid(cfg, axes, "passive", devices=d), repeats
+            lambda d=devices: batch.grid(cfg, axes, "passive", devices=d),
+            repeats,
+            warm_up=False,
         )
         speeds[devices] = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
     a, b = speeds[1], speeds[4]

@@ -28,9 +28,9 @@ _closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
 _growth_rates = eqx.filter_jit(programs.growth_rates)
 
 
-def median_time(fn, repeats: int, warm_up: bool = True) -> float:
-    """Median seconds of ``repeats`` calls of ``fn``, after one untimed call unless the
-    caller has just made one (the agreement check, which compiled it)."""
+def _times(fn, repeats: int, warm_up: bool) -> list[float]:
+    """Seconds of ``repeats`` calls of ``fn``, after one untimed call unless the caller has
+    just made one (the agreement check, which compiled it)."""
     if warm_up:
         fn()
     times = []
@@ -38,19 +38,18 @@ def median_time(fn, repeats: int, warm_up: bool = True) -> float:
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    return times
 
 
-def best_time(fn, repeats: int) -> float:
-    """The least seconds of ``repeats`` calls of ``fn``, after one untimed call: for rows
-    of whole batches, timed a few times each."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+def median_time(fn, repeats: int, warm_up: bool = True) -> float:
+    """Median seconds of ``repeats`` calls of ``fn`` (:func:`_times`)."""
+    return statistics.median(_times(fn, repeats, warm_up))
+
+
+def best_time(fn, repeats: int, warm_up: bool = True) -> float:
+    """The least seconds of ``repeats`` calls of ``fn`` (:func:`_times`): for rows of whole
+    batches, timed a few times each."""
+    return min(_times(fn, repeats, warm_up))
 
 
 def timed(fn, repeats: int = 1):
