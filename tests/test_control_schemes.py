@@ -20,7 +20,7 @@ from harwing_jax.control.lqg import fit_viscous, lqr_gain
 from harwing_jax.control.semi_active import Clipped
 from harwing_jax.model import assemble
 from harwing_jax.services import timedomain
-from harwing_jax.simulate import growth_rate, replace_controller, run
+from harwing_jax.simulate import Integrator, growth_rate, replace_controller, run
 
 from helpers import assert_invalid, assert_png, harwing, harwing_ok
 
@@ -41,7 +41,8 @@ def _critical(loop, speed):
 @eqx.filter_jit
 def _run(loop, speed, x0, duration, sample_rate, rtol, atol):
     loop = replace_controller(loop, speed)
-    h = run(loop, speed, x0, duration=duration, sample_rate=sample_rate, rtol=rtol, atol=atol)
+    integrator = Integrator(rtol=rtol, atol=atol)
+    h = run(loop, speed, x0, duration=duration, sample_rate=sample_rate, integrator=integrator)
     return h, growth_rate(h)
 
 
@@ -131,7 +132,12 @@ def test_smoothed_energy_gradient_through_diffrax():
         params = dataclasses.replace(CFG.parameters, dampers=dampers)
         loop = replace_controller(build_loop(params, scheme, "modal"), jnp.asarray(15.5))
         h = run(
-            loop, jnp.asarray(15.5), x0, duration=1.0, sample_rate=200.0, rtol=1e-12, atol=1e-14
+            loop,
+            jnp.asarray(15.5),
+            x0,
+            duration=1.0,
+            sample_rate=200.0,
+            integrator=Integrator(rtol=1e-12, atol=1e-14),
         )
         return jnp.mean(h.energy)
 

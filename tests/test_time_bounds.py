@@ -23,6 +23,7 @@ from harwing_jax.services.prepare import NumericalFailure
 from harwing_jax.simulate import (
     REST_RESOLUTION,
     EnergyTrace,
+    Integrator,
     at_rest,
     decaying,
     growth_rate,
@@ -86,7 +87,9 @@ def clipped_traces():
     @eqx.filter_jit
     def traces(parameters, speeds):
         loop = build_loop(parameters, scheme_named("clipped"), "modal")
-        settings = dict(duration=200.0, sample_rate=100.0, rtol=1e-8, atol=1e-10)
+        settings = dict(
+            duration=200.0, sample_rate=100.0, integrator=Integrator(rtol=1e-8, atol=1e-10)
+        )
         return jax.lax.map(
             lambda u: run_energy(replace_controller(loop, u), u, x0, **settings), speeds
         )

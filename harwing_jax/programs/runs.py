@@ -9,7 +9,6 @@ inside the right-hand side.
 
 from __future__ import annotations
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -20,6 +19,7 @@ from ..model import Plant, assemble
 from ..params import Parameters
 from ..simulate import (
     History,
+    Integrator,
     at_rest,
     decaying,
     growth_rate,
@@ -48,16 +48,17 @@ class RunOptions(eqx.Module):
     """s."""
     sample_rate: float = eqx.field(static=True)
     """Hz: the controller's sample-and-hold rate, and the saved grid."""
-    rtol: float = eqx.field(static=True)
-    atol: float = eqx.field(static=True)
-    max_steps: int = eqx.field(static=True, default=4096)
-    """Solver steps per sample period."""
-    solver: diffrax.AbstractSolver | None = None
-    """None: Tsit5."""
-    stepsize_controller: diffrax.AbstractStepSizeController | None = None
-    """None: a PID controller at rtol/atol."""
-    adjoint: diffrax.AbstractAdjoint | None = None
-    """None: recursive checkpointing (reverse mode); ``diffrax.ForwardMode()`` for forward."""
+    integrator: Integrator = Integrator()
+    """Solver, step-size controller (a PID controller at its rtol/atol), adjoint, and
+    ``max_steps``: solver steps per sample period."""
+
+    @property
+    def rtol(self) -> float:
+        return self.integrator.rtol
+
+    @property
+    def atol(self) -> float:
+        return self.integrator.atol
 
 
 def uncontrolled_plant(parameters: Parameters) -> Plant:
@@ -109,12 +110,7 @@ def _settings(options: RunOptions) -> dict:
     return dict(
         duration=options.duration,
         sample_rate=options.sample_rate,
-        rtol=options.rtol,
-        atol=options.atol,
-        max_steps=options.max_steps,
-        solver=options.solver,
-        stepsize_controller=options.stepsize_controller,
-        adjoint=options.adjoint,
+        integrator=options.integrator,
     )
 
 

@@ -20,6 +20,7 @@ from ..budget import check_bytes
 from ..params import Config
 from ..programs import RunOptions
 from ..rules import float_vector
+from ..simulate import Integrator
 from ..status import Status
 from .initial_condition import initial_condition
 from .prepare import NumericalFailure, check_speed, state_count
@@ -90,13 +91,18 @@ def run_options(cfg: Config, duration=None, sample_rate=None) -> RunOptions:
         sim.duration if duration is None else duration,
         sim.sample_rate if sample_rate is None else sample_rate,
     )
-    return RunOptions(duration=duration, sample_rate=sample_rate, rtol=sim.rtol, atol=sim.atol)
+    return RunOptions(
+        duration=duration,
+        sample_rate=sample_rate,
+        integrator=Integrator(rtol=sim.rtol, atol=sim.atol),
+    )
 
 
 def tighter(options: RunOptions) -> RunOptions:
-    return dataclasses.replace(
-        options, rtol=options.rtol / TIGHTENING, atol=options.atol / TIGHTENING
+    integrator = dataclasses.replace(
+        options.integrator, rtol=options.rtol / TIGHTENING, atol=options.atol / TIGHTENING
     )
+    return dataclasses.replace(options, integrator=integrator)
 
 
 def samples(options: RunOptions) -> int:

@@ -3,6 +3,7 @@ loop of one MR damper under a prescribed stroke."""
 
 from .damper_loop import DamperLoop as DamperLoop
 from .damper_loop import damper_loop as damper_loop
+from .integrator import Integrator as Integrator
 from .run import DIVERGED_ENERGY_RATIO as DIVERGED_ENERGY_RATIO
 from .run import REST_RESOLUTION as REST_RESOLUTION
 from .run import EnergyTrace as EnergyTrace

@@ -43,13 +43,15 @@ did not succeed, or the peak force or the energy is not finite; both are NaN the
 Bad inputs given as Python or NumPy numbers are refused before anything is traced
 (:func:`check_damper_loop_inputs`); JAX arrays are the caller's.
 
-Gradients go through diffrax (RecursiveCheckpointAdjoint, or ``adjoint=ForwardMode()`` for
-jax.jacfwd): the derivative of the discretised solution. Every float is made an array
-before the one jitted core, so new values reuse the compiled program.
+Gradients go through diffrax (RecursiveCheckpointAdjoint, or an ``Integrator`` with
+``adjoint=ForwardMode()`` for jax.jacfwd): the derivative of the discretised solution.
+Every float is made an array before the one jitted core, so new values reuse the compiled
+program.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import diffrax
@@ -69,6 +71,7 @@ from ..devices.mr_damper import (
 )
 from ..params import MRDamper
 from ..status import Status, error_if
+from .integrator import Integrator
 from .loop_inputs import check_damper_loop_inputs
 
 __all__ = ["DamperLoop", "damper_loop"]
@@ -201,12 +204,11 @@ def _refine_peak(sol, d: _Drive, tau, fgrid, newton_iters: int = 4):
 
 
 class _Numerics(eqx.Module):
-    """The static set-up of a solve (no array leaves, so filter_jit keys its cache on it)."""
+    """The static set-up of a solve (no array leaves, so filter_jit keys its cache on it):
+    the integrator without its tolerances (which are arrays of the call), the counts."""
 
-    solver: diffrax.AbstractSolver
-    adjoint: diffrax.AbstractAdjoint
-    max_steps: int
-    """Solver steps per cycle."""
+    integrator: Integrator
+    """Its ``max_steps``: solver steps per cycle."""
     cycles: int
     n_save: int
     throw: bool
@@ -220,22 +222,27 @@ class _Numerics(eqx.Module):
 _REVERSALS = np.array([0.25, 0.75])
 
 
+PI = (0.4, 0.3)
+"""The step-size controller's (pcoeff, icoeff): mid-stroke Tsit5 sits on its stability
+limit, where the plain I controller chatters between accepting and rejecting."""
+
+
 def _cycle(numerics: _Numerics, d: _Drive, y0, rtol, atol, saveat):
-    # PI (0.4, 0.3): mid-stroke Tsit5 sits on its stability limit, where the plain I
-    # controller chatters between accepting and rejecting.
-    pid = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.4, icoeff=0.3)
+    integrator = dataclasses.replace(numerics.integrator, rtol=rtol, atol=atol)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field),
-        numerics.solver,
+        integrator.solver,
         t0=0.0,
         t1=1.0,
         dt0=None,
         y0=y0,
         args=d,
         saveat=saveat,
-        stepsize_controller=diffrax.ClipStepSizeController(pid, step_ts=_REVERSALS),
-        max_steps=numerics.max_steps,
-        adjoint=numerics.adjoint,
+        stepsize_controller=diffrax.ClipStepSizeController(
+            integrator.controller(), step_ts=_REVERSALS
+        ),
+        max_steps=integrator.max_steps,
+        adjoint=integrator.adjoint,
         throw=False,
     )
 
@@ -313,8 +320,7 @@ def damper_loop(
     atol: float = 1e-10,
     n_save: int = 1024,
     max_steps: int | None = None,
-    solver: diffrax.AbstractSolver | None = None,
-    adjoint: diffrax.AbstractAdjoint | None = None,
+    integrator: Integrator | None = None,
     throw: bool = True,
 ) -> DamperLoop:
     """Drive one damper with x = M sin(2 pi f t) at the constant command voltage v, from
@@ -329,7 +335,9 @@ def damper_loop(
     rules (one damper per call: vmap for a batch).
 
     ``max_steps`` (solver steps per cycle) defaults to a bound from the stiffness estimate
-    (module docstring). With
+    (module docstring). ``integrator`` (:class:`~.integrator.Integrator`) sets the solver,
+    adjoint and controller (default Tsit5, recursive checkpointing, PI (0.4, 0.3)); its
+    tolerances and step bound are replaced by ``rtol``, ``atol`` and ``max_steps``. With
     ``throw`` (the default) a failed solve raises at run time (``equinox.EquinoxRuntimeError``
     with the message of ``Status.SOLVER_FAILED``; under jit, grad and vmap too); with
     ``throw=False`` it is reported in ``status`` (``ok``) with NaN peak and energy, so that
@@ -353,10 +361,9 @@ def damper_loop(
         return jnp.asarray(a, dtype=float)
 
     floats = [amplitude, frequency, voltage, z0, voltage if u0 is None else u0, rtol, atol]
+    base = Integrator(pcoeff=PI[0], icoeff=PI[1]) if integrator is None else integrator
     numerics = _Numerics(
-        solver=diffrax.Tsit5() if solver is None else solver,
-        adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
-        max_steps=max_steps,
+        integrator=dataclasses.replace(base, rtol=None, atol=None, max_steps=max_steps),
         cycles=cycles,
         n_save=n_save,
         throw=bool(throw),

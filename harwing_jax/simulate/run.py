@@ -31,6 +31,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ..control.loop import ClosedLoop
 from ..status import Status
+from .integrator import Integrator
 
 __all__ = [
     "DIVERGED_ENERGY_RATIO",
@@ -135,12 +136,7 @@ def run(
     *,
     duration: float,
     sample_rate: float,
-    rtol: float,
-    atol: float,
-    max_steps: int = 4096,
-    solver: diffrax.AbstractSolver | None = None,
-    stepsize_controller: diffrax.AbstractStepSizeController | None = None,
-    adjoint: diffrax.AbstractAdjoint | None = None,
+    integrator: Integrator,
 ) -> History:
     """Integrate ``loop`` at airspeed ``speed`` (m/s) from plant state ``x0`` with the
     devices and the controller at rest, for ``duration`` s.
@@ -148,17 +144,12 @@ def run(
     ``loop``'s controller should be fixed at this speed (``controller.at_speed``) so that no
     Riccati equation is solved inside the right-hand side; :func:`replace_controller` does
     that. Pure and traceable: it vmaps over speeds and differentiates. Settings (duration,
-    rates, tolerances, ``max_steps``: solver steps per sample period) are static.
-
-    The integrator is diffrax's: ``solver`` (default Tsit5), ``stepsize_controller``
-    (default a PID controller at ``rtol``/``atol``; one given here replaces both) and
-    ``adjoint`` (default recursive checkpointing; ``diffrax.ForwardMode()`` for forward-mode
-    gradients, ``diffrax.RecursiveCheckpointAdjoint(checkpoints=n)`` to bound memory).
+    rates) are static; ``integrator`` (:class:`~.integrator.Integrator`) holds the solver,
+    step-size controller, adjoint and the step bound, here solver steps per sample period.
     """
-    settings = dict(duration=duration, sample_rate=sample_rate, rtol=rtol, atol=atol)
     t, ys, energy, steps, fail_at, diverged_at = _march(
-        loop, speed, x0, keep_states=True, max_steps=max_steps, solver=solver,
-        stepsize_controller=stepsize_controller, adjoint=adjoint, **settings,
+        loop, speed, x0, keep_states=True, duration=duration, sample_rate=sample_rate,
+        integrator=integrator,
     )  # fmt: skip
     return _history(loop, speed, t, ys, energy, steps, fail_at, diverged_at)
 
@@ -270,8 +261,8 @@ class _ToSamples(diffrax.AbstractAdaptiveStepSizeController):
 
 
 def _march(
-    loop, speed, x0, *, keep_states: bool, duration: float, sample_rate: float, rtol: float,
-    atol: float, max_steps: int = 4096, solver=None, stepsize_controller=None, adjoint=None,
+    loop, speed, x0, *, keep_states: bool, duration: float, sample_rate: float,
+    integrator: Integrator,
 ):  # fmt: skip
     # One diffeqsolve over the whole run whose steps end at every sample instant, rather
     # than one per sample period: a solve per period pays its setup (the initial step's
@@ -282,11 +273,7 @@ def _march(
     dt = duration / n_seg
     A = loop.plant.state_matrix(speed)
     y0 = loop.initial_state(x0)
-    solver = diffrax.Tsit5() if solver is None else solver
-    if stepsize_controller is None:
-        stepsize_controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    if adjoint is None:
-        adjoint = diffrax.RecursiveCheckpointAdjoint()
+    max_steps = integrator.max_steps
 
     W = loop.plant.structural_energy_weight()
 
@@ -309,14 +296,14 @@ def _march(
 
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field),
-        _SampleAndHold(solver, dt, loop.controller.sampled),
+        _SampleAndHold(integrator.solver, dt, loop.controller.sampled),
         grid[0],
         grid[-1],
         None,
         y0,
         args=(loop, speed, A, None),
-        stepsize_controller=_ToSamples(stepsize_controller, dt, max_steps),
-        adjoint=adjoint,
+        stepsize_controller=_ToSamples(integrator.controller(), dt, max_steps),
+        adjoint=integrator.adjoint,
         event=diffrax.Event(diverged),
         max_steps=n_seg * max_steps,
         throw=False,
