@@ -1,5 +1,5 @@
 """One enumeration for every numerical outcome: flutter searches, time-domain runs, Riccati
-designs and the damper loop.
+designs, the damper loop and the design optimisers' stops.
 
 Programs return a ``Status`` as an integer array (so that it vmaps and crosses ``jax.jit``);
 reports turn it back into a :class:`Status` and its :attr:`~Status.message`. A program asked
@@ -42,6 +42,12 @@ class Status(enum.IntEnum):
     failure: the run is unstable)."""
     DESIGN_FAILED = 9
     """A Riccati equation (LQR or Kalman design) has no stabilising solution there."""
+    CONVERGED = 10
+    """A design optimiser's start reached a KKT point."""
+    STEP_LIMIT = 11
+    NO_DESCENT = 12
+    STALLED = 13
+    NO_OBJECTIVE = 14
 
     @property
     def message(self) -> str:
@@ -71,6 +77,15 @@ _MESSAGES = {
     Status.DIVERGED: "the run diverged (its energy passed the stop ratio) and was stopped",
     Status.DESIGN_FAILED: "a Riccati equation has no stabilising solution (the LQR or "
     "Kalman design failed)",
+    Status.CONVERGED: "a KKT point: the projected gradient is below gtol, every active "
+    "bound's multiplier of the right sign",
+    Status.STEP_LIMIT: "the step limit came before a KKT point",
+    Status.NO_DESCENT: "no step along the search direction improves the objective (a kink "
+    "of the flutter speed, where two branches cross at once, or the end of float64's "
+    "resolution)",
+    Status.STALLED: "the best objective improved by less than ftol over the last patience steps",
+    Status.NO_OBJECTIVE: "the start has no objective value (no flutter point in range, an "
+    "unstable loop or a failed run)",
 }
 
 _DIVERGENCE_NO_CROSSING = (
