@@ -198,7 +198,7 @@ def test_stick_slip_smoothing_is_off_by_default_and_tends_to_the_exact_model():
         ("rate_width", -1.0),
         ("phases", ()),
         ("amplitude", 0.0),
-        ("mode", "sideways"),
+        ("integrator", "sideways"),
     ],
 )
 def test_bad_settings_are_refused(field, value):

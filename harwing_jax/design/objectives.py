@@ -20,6 +20,7 @@ Each is called as ``objective(parameters) -> Evaluation``; a design optimiser di
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import equinox as eqx
@@ -43,7 +44,9 @@ __all__ = [
     "FlutterMargin",
     "FlutterSpeed",
     "LyapunovEnergy",
+    "SpeedPolicy",
     "ks_max",
+    "margin_speeds",
 ]
 
 
@@ -64,18 +67,69 @@ class Evaluation(eqx.Module):
         return (self.status == Status.FOUND) & jnp.isfinite(self.value)
 
 
+class SpeedPolicy(eqx.Module):
+    """What an objective's ``speed`` is and where its default comes from."""
+
+    role: str = eqx.field(static=True)
+    """What the speed is to the objective, in words, for messages and help."""
+    reference: str = eqx.field(static=True)
+    """The flutter speed the default is a multiple of: "uncontrolled" (the wing without
+    dampers) or "configured" (the configured design closed by the objective's control)."""
+    factor: float = eqx.field(static=True)
+    """The default speed is this times the reference flutter speed."""
+    above_search_min: bool = eqx.field(static=True, default=False)
+    """Whether the speed must exceed ``flutter.speed_min`` (a grid from there up to it)."""
+
+
 class AbstractObjective(eqx.Module):
-    """An objective of the parameters, closed by ``scheme``."""
+    """An objective of the parameters, closed by ``scheme``, and its policy: the defaults
+    and limits of an optimisation request that asks for it (what ``harwing optimize`` and
+    :func:`harwing_jax.optimize` fill in where the user says nothing).
+
+    A new objective is one subclass with these class variables, ``build`` and
+    ``__call__`` (and ``evaluate`` where it can be warm-started), and one line in
+    :data:`harwing_jax.design.registry.OBJECTIVES`."""
 
     scheme: eqx.AbstractVar[AbstractScheme]
 
     name: ClassVar[str]
     unit: ClassVar[str]
     maximise: ClassVar[bool]
+    description: ClassVar[str] = ""
+    """One line for ``--help``."""
     floor: ClassVar[float] = 0.0
-    """The optimiser's relative stopping tests compare changes with max(|value|, floor)."""
-    gradient_mode: ClassVar[str] = "reverse"
-    """How the optimiser differentiates the value: "reverse" or "forward" (jax.jacfwd)."""
+    """The optimiser's relative tests compare changes with max(|value|, floor)."""
+    controls: ClassVar[tuple[str, ...]] = ("passive",)
+    """Schemes the objective closes the loop with; the first is the default."""
+    variables: ClassVar[tuple[str, ...]] = ("positions", "viscous_size")
+    """Variables it may move (:data:`~harwing_jax.design.VARIABLES`)."""
+    default_variables: ClassVar[tuple[str, ...]] = ("positions", "viscous_size")
+    methods: ClassVar[tuple[str, ...]] = ("sqp", "adam")
+    """Optimisers that suit it (:data:`~harwing_jax.design.METHODS`); the first is the
+    default."""
+    default_starts: ClassVar[int] = 8
+    """Spread starts (the configured design and a Latin hypercube), before the edges."""
+    default_steps: ClassVar[int] = 100
+    speed_policy: ClassVar[SpeedPolicy | None] = None
+    """None: the objective takes no speed."""
+    needs_state_matrix: ClassVar[bool] = True
+    """Whether its schemes are linear (a flutter search); else they run in time."""
+    reports_flutter_point: ClassVar[bool] = False
+    """Whether an evaluation's status and ``flutter_speed`` are the flutter point's (the
+    objective is the flutter search itself), so verifying it verifies the flutter speed."""
+    serves_target_speed: ClassVar[bool] = False
+    """Whether it serves problem (b), the least size with no flutter below a target."""
+
+    @property
+    def gradient_mode(self) -> str:
+        """How the optimiser differentiates the value: "reverse" or "forward" (jax.jacfwd)."""
+        return "reverse"
+
+    @classmethod
+    def build(cls, scheme: AbstractScheme, search: SearchRange, speed) -> AbstractObjective:
+        """The objective of a request: its scheme, the flutter search range, its speed
+        (m/s, or None where ``speed`` is None)."""
+        raise NotImplementedError
 
     def __call__(self, parameters: Parameters) -> Evaluation:
         raise NotImplementedError
@@ -118,6 +172,13 @@ class FlutterSpeed(AbstractObjective):
     name: ClassVar[str] = "flutter-speed"
     unit: ClassVar[str] = "m/s"
     maximise: ClassVar[bool] = True
+    description: ClassVar[str] = "the passive flutter speed (m/s, maximised)"
+    reports_flutter_point: ClassVar[bool] = True
+    serves_target_speed: ClassVar[bool] = True
+
+    @classmethod
+    def build(cls, scheme, search, speed) -> FlutterSpeed:
+        return cls(scheme, search)
 
     def __call__(self, parameters: Parameters) -> Evaluation:
         cp = flutter_point(parameters, self.scheme, self.search)
@@ -203,10 +264,26 @@ class FlutterSpeed(AbstractObjective):
         )
 
 
+MARGIN_PROBES_PER_DECADE = 16
+"""Speeds per decade of the margin's grid (a ratio of 1.155 between neighbours): a flutter
+crossing below the upper speed falls within 16 % of a grid speed, wherever it lies."""
+MARGIN_MIN_SPEEDS = 16
+
+
+def margin_speeds(speed_min: float, speed_max: float) -> int:
+    """How many speeds the margin's geometric grid from ``speed_min`` to ``speed_max`` takes:
+    at least MARGIN_MIN_SPEEDS and MARGIN_PROBES_PER_DECADE per decade, so that a wide
+    range is looked at as closely as a narrow one (16 equally spaced speeds up to 1e6 m/s
+    stepped over a crossing at 13 m/s)."""
+    decades = math.log10(speed_max) - math.log10(speed_min)
+    return max(MARGIN_MIN_SPEEDS, math.ceil(MARGIN_PROBES_PER_DECADE * decades) + 1)
+
+
 class FlutterMargin(AbstractObjective):
     """KS lower bound of the least damping ratio -Re(lambda)/|lambda| of the oscillatory
-    eigenvalues at ``n_speeds`` equally spaced speeds from ``speed_min`` to ``target_speed``
-    (dimensionless; >= 0: no flutter on the grid)."""
+    eigenvalues at ``n_speeds`` geometrically spaced speeds from ``speed_min`` to
+    ``target_speed`` (dimensionless; >= 0: no flutter on the grid; :func:`margin_speeds`
+    sets the count)."""
 
     scheme: AbstractScheme
     speed_min: Float[Array, ""]
@@ -215,16 +292,39 @@ class FlutterMargin(AbstractObjective):
     """m/s, > speed_min: the speed below which the design must not flutter."""
     rho: Float[Array, ""]
     """KS sharpness, > 0: the bound lies within log(count)/rho of the least damping ratio."""
-    n_speeds: int = eqx.field(static=True, default=16)
+    n_speeds: int = eqx.field(static=True, default=MARGIN_MIN_SPEEDS)
 
     name: ClassVar[str] = "margin"
     unit: ClassVar[str] = ""
     maximise: ClassVar[bool] = True
+    description: ClassVar[str] = (
+        "a KS lower bound of the least damping ratio of every oscillatory branch up to "
+        "--speed (maximised; >= 0: no flutter below it)"
+    )
     floor: ClassVar[float] = 1e-2  # a damping ratio of 1 %: the margin may pass through 0
+    speed_policy: ClassVar[SpeedPolicy] = SpeedPolicy(
+        role="the margin's upper speed",
+        reference="configured",
+        factor=1.1,
+        above_search_min=True,
+    )
+    RHO: ClassVar[float] = 200.0
+    """KS sharpness: within log(count)/200 (about 0.03) of the least damping ratio."""
+
+    @classmethod
+    def build(cls, scheme, search, speed) -> FlutterMargin:
+        lo = float(search.speed_min)
+        return cls(
+            scheme,
+            jnp.asarray(lo),
+            jnp.asarray(float(speed)),
+            jnp.asarray(cls.RHO),
+            margin_speeds(lo, float(speed)),
+        )
 
     def __call__(self, parameters: Parameters) -> Evaluation:
         loop = flutter_loop(parameters, self.scheme)
-        speeds = jnp.linspace(self.speed_min, self.target_speed, self.n_speeds)
+        speeds = jnp.geomspace(self.speed_min, self.target_speed, self.n_speeds)
         # One eigen-solve per speed, in sequence: the memory of one, as in the searches.
         eigs = jax.lax.map(lambda U: jnp.linalg.eigvals(loop.state_matrix(U)), speeds)
         eigs = eigs.reshape(-1)
@@ -263,6 +363,19 @@ class LyapunovEnergy(AbstractObjective):
     name: ClassVar[str] = "energy"
     unit: ClassVar[str] = "s"
     maximise: ClassVar[bool] = False
+    description: ClassVar[str] = (
+        "the time integral of the free response's energy over its initial value at "
+        "--speed (s, minimised)"
+    )
+    speed_policy: ClassVar[SpeedPolicy] = SpeedPolicy(
+        role="the speed where the response energy is measured",
+        reference="uncontrolled",
+        factor=1.1,
+    )
+
+    @classmethod
+    def build(cls, scheme, search, speed) -> LyapunovEnergy:
+        return cls(scheme, jnp.asarray(float(speed)))
 
     def __call__(self, parameters: Parameters) -> Evaluation:
         loop = flutter_loop(parameters, self.scheme)

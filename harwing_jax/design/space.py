@@ -4,25 +4,25 @@ Any subset of ``positions`` (m, each in [0, semispan]), ``viscous_size`` (N m s/
 >= 0, their sum <= the budget) and ``lever_arm`` (m, in a box) may vary; everything else in
 :class:`~harwing_jax.params.Parameters` stays as configured.
 
-Constraints are kept by Euclidean projection after every step (projected gradient), not by
-a clip inside the objective: a clip would zero the gradient of a variable at its bound and
-say nothing, whereas a projected step keeps the gradient and stops only at the bound. The
-projections are optax's (:func:`optax.projections.projection_box`,
-:func:`~optax.projections.projection_simplex`), and the stopping test uses the norm of the
-projected gradient, which is zero at a constrained optimum (a KKT point).
+The feasible set is a box and one linear row, so it is given two ways: as rows C z <= d in
+the scaled variables (:meth:`DesignSpace.constraints`, what the SQP's active-set QP and the
+KKT test take), and as the Euclidean projection onto it (:meth:`DesignSpace.project`,
+optax's :func:`~optax.projections.projection_box` and
+:func:`~optax.projections.projection_simplex`, what projected Adam takes). Never a clip
+inside the objective: a clip would zero the gradient of a variable at its bound and say
+nothing.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-import numpy as np
 import optax
 from jaxtyping import Array, Float
 
 from ..params import Parameters
 
-__all__ = ["VARIABLES", "DesignSpace", "project_budget", "spread_starts"]
+__all__ = ["VARIABLES", "DesignSpace", "project_budget"]
 
 VARIABLES = ("positions", "viscous_size", "lever_arm")
 """The names ``--variables`` accepts, in the order the vector stacks them."""
@@ -49,8 +49,9 @@ class DesignSpace(eqx.Module):
     """N m s/rad: the largest total viscous size (inf: no budget)."""
     lever_bounds: Float[Array, " 2"]
     """m: the box of the lever arm."""
-    has_budget: bool = eqx.field(static=True, default=True)
-    """Whether ``budget`` is finite (a setting: it shapes the reparametrisation)."""
+    size_scale: Float[Array, ""] | None = None
+    """N m s/rad: the typical size of one damper, what an optimiser's steps in the sizes
+    are measured in; None: the budget shared evenly (10 N m s/rad without a budget)."""
 
     def __check_init__(self):
         unknown = [n for n in self.names if n not in VARIABLES]
@@ -114,57 +115,43 @@ class DesignSpace(eqx.Module):
             out.append(v)
         return jnp.concatenate(out)
 
-    # ----------------------------------------------------- smooth reparametrisation
-    # For L-BFGS, whose line search needs a smooth unconstrained function: positions
-    # y = l sin^2(u), the lever arm r = lo + (hi - lo) sin^2(u), and the sizes on the sphere,
-    # c = B z_i^2 / sum(z^2) with one slack z (so sum(c) <= B, and a vertex of the set, one
-    # damper taking the whole budget, lies at a finite z). Onto, smooth, no clip anywhere;
-    # its stationary points (u at a bound, z_i = 0) are where a variable sits on its bound.
-
-    def to_design(self, u: Float[Array, " m"]) -> Float[Array, " k"]:
-        """The feasible design of the unconstrained vector u."""
-        out, at = [], 0
-        for name in VARIABLES:
-            if name not in self.names:
-                continue
-            n = 1 if name == "lever_arm" else self.n_dampers
-            if name == "viscous_size" and self.has_budget:
-                z2 = u[at : at + n + 1] ** 2
-                out.append(self.budget * z2[:n] / jnp.sum(z2))
-                at += n + 1
-                continue
-            v = u[at : at + n]
+    def bounds(self) -> tuple[Float[Array, " k"], Float[Array, " k"]]:
+        """(lower, upper) of every variable: positions in [0, semispan], sizes in
+        [0, inf) (the budget row bounds them together), the lever arm in its box."""
+        lo, hi = [], []
+        for name, s in self.slices().items():
+            n = s.stop - s.start
             if name == "positions":
-                out.append(self.semispan * jnp.sin(v) ** 2)
+                lo.append(jnp.zeros((n,)))
+                hi.append(jnp.full((n,), self.semispan))
             elif name == "viscous_size":
-                out.append(v**2)
+                lo.append(jnp.zeros((n,)))
+                hi.append(jnp.full((n,), jnp.inf))
             else:
-                lo, hi = self.lever_bounds[0], self.lever_bounds[1]
-                out.append(lo + (hi - lo) * jnp.sin(v) ** 2)
-            at += n
-        return jnp.concatenate(out)
+                lo.append(jnp.full((n,), self.lever_bounds[0]))
+                hi.append(jnp.full((n,), self.lever_bounds[1]))
+        return jnp.concatenate(lo), jnp.concatenate(hi)
 
-    def from_design(self, x: Float[Array, " k"], nudge: float = 1e-3) -> Float[Array, " m"]:
-        """An unconstrained vector of the (feasible) design x, moved ``nudge`` off the
-        stationary points of the map (a variable exactly on its bound would never leave)."""
-        parts = self.split(self.project(x))
-        out = []
-        for name in VARIABLES:
-            if name not in parts:
-                continue
-            v = parts[name]
-            if name == "positions":
-                u = jnp.arcsin(jnp.sqrt(jnp.clip(v / self.semispan, 0.0, 1.0)))
-            elif name == "viscous_size" and self.has_budget:
-                share = jnp.concatenate([v, jnp.maximum(self.budget - jnp.sum(v), 0.0)[None]])
-                u = jnp.sqrt(share / self.budget)
-            elif name == "viscous_size":
-                u = jnp.sqrt(v)
-            else:
-                lo, hi = self.lever_bounds[0], self.lever_bounds[1]
-                u = jnp.arcsin(jnp.sqrt(jnp.clip((v - lo) / (hi - lo), 0.0, 1.0)))
-            out.append(u + nudge)
-        return jnp.concatenate(out)
+    def constraints(self):
+        """The feasible set as rows C z <= d in the scaled variables z = x / scales():
+        an upper and a lower bound per variable, then the budget row (sum of the sizes
+        over the budget <= 1). Returns (C (2k + 1, k), d (2k + 1,), present): a row
+        that is not present (an infinite bound; the budget without sizes, or without a
+        finite budget) constrains nothing."""
+        s = self.scales()
+        lo, hi = self.bounds()
+        k = s.shape[0]
+        eye = jnp.eye(k)
+        sizes = jnp.zeros((k,), bool)
+        if "viscous_size" in self.names:
+            sizes = sizes.at[self.slices()["viscous_size"]].set(True)
+        budget = jnp.where(jnp.isfinite(self.budget), self.budget, 1.0)
+        row = jnp.where(sizes, s / budget, 0.0)
+        C = jnp.concatenate([eye, -eye, row[None, :]])
+        d = jnp.concatenate([hi / s, -lo / s, jnp.ones((1,))])
+        has_row = jnp.any(sizes) & jnp.isfinite(self.budget)
+        present = jnp.concatenate([jnp.isfinite(hi), jnp.isfinite(lo), has_row[None]])
+        return C, jnp.where(present, d, jnp.inf), present
 
     def feasible(self, x: Float[Array, " k"], tol: float = 1e-12):
         """True where ``x`` keeps every bound and the budget to ``tol`` (relative)."""
@@ -172,8 +159,8 @@ class DesignSpace(eqx.Module):
 
     def scales(self) -> Float[Array, " k"]:
         """The typical size of each variable, which the optimiser's steps are measured in:
-        the semispan for positions, the budget shared evenly for sizes, the geometric
-        centre of its box for the lever arm."""
+        the semispan for positions, ``size_scale`` (or the budget shared evenly) for sizes,
+        the geometric centre of its box for the lever arm."""
         parts = []
         for name, s in self.slices().items():
             n = s.stop - s.start
@@ -181,40 +168,9 @@ class DesignSpace(eqx.Module):
                 parts.append(jnp.full((n,), self.semispan))
             elif name == "viscous_size":
                 share = jnp.where(jnp.isfinite(self.budget), self.budget / self.n_dampers, 10.0)
+                if self.size_scale is not None:
+                    share = self.size_scale
                 parts.append(jnp.full((n,), share))
             else:  # the box's geometric centre: the configured arm, as the service sets it
                 parts.append(jnp.full((n,), jnp.sqrt(self.lever_bounds[0] * self.lever_bounds[1])))
         return jnp.concatenate(parts)
-
-
-def spread_starts(space: DesignSpace, x0: np.ndarray, k: int, seed: int) -> np.ndarray:
-    """The configured design, then k - 1 designs spread over the feasible set: positions
-    stratified (a Latin hypercube, so that even a handful of starts covers the span),
-    sizes on the budget's face split at random, the lever arm log-uniform in its box."""
-    rng = np.random.default_rng(seed)
-    parts = space.split(jnp.asarray(x0))
-    rows = [np.asarray(x0, float)]
-    if k == 1:
-        return np.asarray(rows)
-    m = k - 1
-    strata = {
-        name: (
-            rng.permuted(np.tile(np.arange(m), (len(v), 1)), axis=1).T + rng.random((m, len(v)))
-        )
-        / m
-        for name, v in parts.items()
-    }
-    for j in range(m):
-        row = []
-        for name, v in parts.items():
-            u = strata[name][j]
-            if name == "positions":
-                row.append(u * float(space.semispan))
-            elif name == "viscous_size":
-                w = rng.dirichlet(np.ones(len(v)))
-                row.append(w * float(space.budget))
-            else:
-                lo, hi = (float(b) for b in space.lever_bounds)
-                row.append(lo * (hi / lo) ** u)
-        rows.append(np.concatenate(row))
-    return np.asarray(rows)

@@ -59,16 +59,18 @@ at the command line's settings not differentiable at all):
 - **Derivative.** Forward mode (``diffrax.ForwardMode`` under ``jax.jacfwd``) by default,
   because the design has few variables: with the two positions and the lever arm one value
   took 0.36 s, value and gradient 1.13 s forward and 2.39 s by the checkpointed adjoint
-  (``mode="reverse"``, 1024 checkpoints; 0.65 and 1.94 s for the lever arm alone), forward
+  (the checkpointed adjoint, 1024 checkpoints; 0.65 and 1.94 s for the lever arm alone), forward
   mode stores no trajectory, and both give the same gradient to the last digit printed
   (both differentiate the same discrete solve with its step sizes held). Forward mode
   costs about 0.24 s more per variable; the adjoint's cost does not grow with their
-  number in principle, so ``mode="reverse"`` should pay from about eight variables on
-  (many dampers). Timings on two shared CPU cores, +-30 % between runs.
+  number in principle, so the reverse-mode adjoint should pay from about eight variables on
+  (many dampers; ``TimeEnergySettings(integrator=Integrator(...,
+  adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=1024)))``). Timings on two
+  shared CPU cores, +-30 % between runs.
 
 Outcomes are values, not exceptions: a run whose energy passes ``ceiling`` times its
 initial value (the loop does not hold the flutter) makes the metric +inf, a run that
-exceeds ``max_steps`` or turns non-finite makes it NaN.
+exceeds its integrator's ``max_steps`` or turns non-finite makes it NaN.
 """
 
 from __future__ import annotations
@@ -89,9 +91,9 @@ from ..control.loop import ClosedLoop
 from ..control.semi_active import Clipped
 from ..params import Parameters
 from ..programs.runs import uncontrolled_plant
-from ..simulate import DIVERGED_ENERGY_RATIO, replace_controller
+from ..simulate import DIVERGED_ENERGY_RATIO, Integrator, replace_controller
 from ..status import Status
-from .objectives import AbstractObjective, Evaluation
+from .objectives import AbstractObjective, Evaluation, SpeedPolicy
 
 __all__ = [
     "TimeEnergy",
@@ -103,8 +105,6 @@ __all__ = [
     "time_energy_of_loop",
     "time_energy_value_and_grad",
 ]
-
-_MODES = ("forward", "reverse")
 
 
 class TimeEnergySettings(eqx.Module):
@@ -127,23 +127,29 @@ class TimeEnergySettings(eqx.Module):
     suffice: the loop is odd in its state)."""
     amplitude: float = eqx.field(static=True, default=math.radians(10.0))
     """Tip aileron deflection of the critical mode the initial states are cut from, rad."""
-    rtol: float = eqx.field(static=True, default=1e-8)
-    """Relative tolerance of the solver."""
-    atol: float = eqx.field(static=True, default=1e-10)
-    """Absolute tolerance of the solver, on the states (m, rad, modal coordinates, V)."""
+    integrator: Integrator = Integrator(
+        rtol=1e-8, atol=1e-10, max_steps=1 << 16, adjoint=diffrax.ForwardMode()
+    )
+    """The solve: Tsit5 with a PID controller at rtol 1e-8 and atol 1e-10 (on the states:
+    m, rad, modal coordinates, V), at most 2^16 steps per run (beyond it the metric is
+    NaN), and the adjoint that sets the gradient mode: ``diffrax.ForwardMode()`` (forward,
+    ``jax.jvp``/``jax.jacfwd`` through the solve) or
+    ``diffrax.RecursiveCheckpointAdjoint(checkpoints=1024)`` (reverse, ``jax.grad``; a run
+    takes 2500-5000 steps at the defaults, and one checkpoint per step compiled half as
+    fast again and ran no faster)."""
     ceiling: float = eqx.field(static=True, default=DIVERGED_ENERGY_RATIO)
     """Energy ratio E / E0 at which a run is stopped as diverged, making the metric +inf:
     a design whose loop lets the flutter grow that far is no candidate, and integrating
-    the stiff damper through ever larger strokes would only exhaust ``max_steps``."""
-    max_steps: int = eqx.field(static=True, default=1 << 16)
-    """Solver steps per run; beyond it the metric is NaN."""
-    mode: str = eqx.field(static=True, default="forward")
-    """"forward" (``diffrax.ForwardMode``: ``jax.jvp``/``jax.jacfwd`` through the solve)
-    or "reverse" (``diffrax.RecursiveCheckpointAdjoint``: ``jax.grad``/``jax.vjp``)."""
-    checkpoints: int | None = eqx.field(static=True, default=1024)
-    """Checkpoints of the reverse mode's adjoint (a run takes 2500-5000 steps at the
-    defaults); None: one per step up to ``max_steps``, which compiled half as fast again
-    and ran no faster."""
+    the stiff damper through ever larger strokes would only exhaust the step bound."""
+
+    @property
+    def mode(self) -> str:
+        """ "forward" or "reverse": the integrator's adjoint's."""
+        return self.integrator.gradient_mode
+
+    @property
+    def rtol(self):
+        return self.integrator.rtol
 
     def __check_init__(self):
         if not self.duration > 0:
@@ -162,8 +168,8 @@ class TimeEnergySettings(eqx.Module):
             raise ValueError(f"ceiling must be > 1, got {self.ceiling!r}")
         if not self.amplitude > 0:
             raise ValueError(f"amplitude must be > 0 rad, got {self.amplitude!r}")
-        if self.mode not in _MODES:
-            raise ValueError(f"mode must be one of {_MODES}, got {self.mode!r}")
+        if not isinstance(self.integrator, Integrator):
+            raise ValueError(f"integrator must be an Integrator, got {self.integrator!r}")
 
 
 def positions_and_lever_arm(parameters: Parameters) -> tuple[Array, Array]:
@@ -200,12 +206,6 @@ def initial_states(
     return jnp.real(turn[:, None] * v[None, :])
 
 
-def _adjoint(settings: TimeEnergySettings) -> diffrax.AbstractAdjoint:
-    if settings.mode == "forward":
-        return diffrax.ForwardMode()
-    return diffrax.RecursiveCheckpointAdjoint(checkpoints=settings.checkpoints)
-
-
 def time_energy_of_loop(
     loop: ClosedLoop,
     speed: Float[Array, ""],
@@ -236,18 +236,19 @@ def time_energy_of_loop(
             xt = state[0][0]
             return 0.5 * xt @ W @ xt > settings.ceiling * e0
 
+        integrator = settings.integrator
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(field),
-            diffrax.Tsit5(),
+            integrator.solver,
             0.0,
             t1,
             None,
             (loop.initial_state(x), jnp.zeros(())),
             saveat=saveat,
-            stepsize_controller=diffrax.PIDController(rtol=settings.rtol, atol=settings.atol),
-            adjoint=_adjoint(settings),
+            stepsize_controller=integrator.controller(),
+            adjoint=integrator.adjoint,
             event=diffrax.Event(diverged),
-            max_steps=settings.max_steps,
+            max_steps=integrator.max_steps,
             throw=False,
         )
         integral = sol.ys[1]
@@ -287,8 +288,9 @@ def time_energy_value_and_grad(
     ``equinox.tree_at`` does, e.g. ``lambda p: (p.dampers.positions, p.dampers.lever_arm)``
     (the default). Jittable with ``wrt`` and ``settings`` closed over.
 
-    ``settings.mode = "forward"``: one forward-mode pass, its tangents batched over every
-    scalar of the sub-pytree; ``"reverse"``: the checkpointed adjoint. Where the value is
+    ``settings.mode`` (the integrator's adjoint) "forward": one forward-mode pass, its
+    tangents batched over every scalar of the sub-pytree; "reverse": the checkpointed
+    adjoint. Where the value is
     +inf (diverged) the gradient is zero: the value, not the gradient, says so.
     """
     chosen = jtu.tree_map(lambda a: jnp.asarray(a, dtype=float), wrt(parameters))
@@ -320,11 +322,32 @@ class TimeEnergy(AbstractObjective):
     name: ClassVar[str] = "time-energy"
     unit: ClassVar[str] = ""
     maximise: ClassVar[bool] = False
-    gradient_mode: ClassVar[str] = "forward"
+    description: ClassVar[str] = (
+        "the same for the MR dampers under the smoothed clipped-optimal law, by diffrax "
+        "(minimised)"
+    )
+    controls: ClassVar[tuple[str, ...]] = ("clipped",)
+    needs_state_matrix: ClassVar[bool] = False
+    variables: ClassVar[tuple[str, ...]] = ("positions", "lever_arm")
+    default_variables: ClassVar[tuple[str, ...]] = ("positions", "lever_arm")
+    methods: ClassVar[tuple[str, ...]] = ("adam",)
+    # One evaluation costs about a second (8 runs of 4 s and their tangents) where a
+    # flutter search costs milliseconds.
+    default_starts: ClassVar[int] = 2
+    default_steps: ClassVar[int] = 25
+    speed_policy: ClassVar[SpeedPolicy] = SpeedPolicy(
+        role="the speed where the response energy is measured",
+        reference="uncontrolled",
+        factor=1.1,
+    )
+
+    @property
+    def gradient_mode(self) -> str:
+        return self.settings.mode
 
     @classmethod
-    def for_speed(cls, scheme: AbstractScheme, speed) -> TimeEnergy:
-        return cls(scheme, jnp.asarray(speed, dtype=float))
+    def build(cls, scheme: AbstractScheme, search, speed) -> TimeEnergy:
+        return cls(scheme, jnp.asarray(float(speed), dtype=float))
 
     def __call__(self, parameters: Parameters) -> Evaluation:
         value = time_energy(parameters, self.speed, self.settings)
