@@ -57,6 +57,7 @@ from .services.api import flutter_speed_gradient as flutter_speed_gradient
 from .services.api import system as system
 from .services.calibration import calibrate as calibrate
 from .services.describing import describing_boundary as describing_boundary
+from .services.design import optimize as optimize
 from .services.stability_map import stability_map as stability_map
 from .services.sweep import sweep as sweep
 from .status import Status as Status

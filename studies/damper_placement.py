@@ -183,8 +183,7 @@ def _inboard_first(design):
 def _starts_at_best(rep, rtol=1e-3):
     best = rep.optimized.flutter_speed_m_s
     return sum(
-        s["best"]["flutter_speed_m_s"] is not None
-        and s["best"]["flutter_speed_m_s"] >= best * (1 - rtol)
+        s.best.flutter_speed_m_s is not None and s.best.flutter_speed_m_s >= best * (1 - rtol)
         for s in rep.starts
     )
 
@@ -213,12 +212,13 @@ def _design_row(rep):
         "steps": rep.steps,
         "starts": [
             {
-                "start": s["start"],
-                "flutter_speed_m_s": s["best"]["flutter_speed_m_s"],
-                "positions_m": s["best"]["damper_positions_m"],
-                "viscous_size": s["best"]["viscous_size"],
-                "steps": s["steps"],
-                "stopped": s["stopped"],
+                "kind": s.kind,
+                "start": s.start,
+                "flutter_speed_m_s": s.best.flutter_speed_m_s,
+                "positions_m": s.best.damper_positions_m,
+                "viscous_size": s.best.viscous_size,
+                "steps": s.steps,
+                "stopped": s.status.message,
             }
             for s in rep.starts
         ],

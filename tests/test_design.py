@@ -191,7 +191,7 @@ def test_lyapunov_energy_of_an_unstable_loop_is_a_status(space, parameters):
 # ------------------------------------------------------------------------- optimiser
 
 
-STARTS, STEPS = 8, 150  # the defaults of optimize and of harwing optimize
+STARTS, STEPS = 8, 100  # the defaults of optimize and of harwing optimize
 """One shape of start batch and one step count for every run here: one compiled program."""
 
 
@@ -206,7 +206,7 @@ def test_optimiser_improves_the_paper_design_and_stays_feasible(optimised, space
     assert rep.optimized.flutter_speed_m_s > rep.initial.flutter_speed_m_s + 4.0
     # The reported objective is the verified, cold flutter speed of the reported design.
     assert rep.optimized.objective == pytest.approx(rep.optimized.flutter_speed_m_s, rel=1e-12)
-    xs = rep.history["variables"].reshape(-1, 4)
+    xs = rep.history.variables.reshape(-1, 4)
     xs = xs[np.all(np.isfinite(xs), axis=1)]
     for x in xs:
         assert bool(space.feasible(jnp.asarray(x), 1e-12)), x
@@ -250,14 +250,13 @@ def test_a_design_at_the_optimum_stays_put(optimised, soft):
         viscous_size=np.asarray(best.viscous_size),
     )
     again = optimize(dataclasses.replace(soft, dampers=d), starts=STARTS, steps=STEPS)
-    first = again.starts[0]["best"]  # start 0 is the configured design, here the optimum
-    # L-BFGS starts 1e-3 off the map's stationary points (a variable on its bound), so
-    # the start comes back to within the stopping tolerance, ftol = 1e-6, not to the bit.
-    assert first["flutter_speed_m_s"] >= best.flutter_speed_m_s * (1 - 1e-6)
-    assert first["flutter_speed_m_s"] <= best.flutter_speed_m_s * (1 + 1e-4)
-    np.testing.assert_allclose(
-        first["damper_positions_m"], best.damper_positions_m, atol=0.02 * soft.wing.semispan
-    )
+    start = again.starts[0]  # the configured design, here the optimum
+    assert start.kind == "configured" and start.status == Status.CONVERGED
+    # The SQP works in the design's own variables: a start on the optimum is a KKT point
+    # at once and stays there.
+    assert start.steps <= 2
+    assert start.best.flutter_speed_m_s == pytest.approx(best.flutter_speed_m_s, rel=1e-9)
+    np.testing.assert_allclose(start.best.damper_positions_m, best.damper_positions_m, atol=1e-6)
 
 
 # ----------------------------------------------------------------------- command line
@@ -280,19 +279,30 @@ def test_optimize_command_end_to_end(tmp_path):
     for key in ("initial", "optimized", "budget", "converged", "steps", "starts"):
         assert key in result, key
     assert result["optimized"]["flutter_speed_m_s"] > result["initial"]["flutter_speed_m_s"]
-    assert len(result["starts"]) == STARTS
+    kinds = [s["kind"] for s in result["starts"]]
+    assert kinds[0] == "configured" and kinds.count("latin hypercube") == STARTS - 1
+    assert any(k.startswith("edge: ") for k in kinds)
+    assert result["method"] == "sqp" and result["converged"]
     assert {"optimize_history.png", "damper_layout.png", "objective_map.png"} <= set(
         result["figures"]
     )
     saved = json.loads((out / "result.json").read_text())
     assert saved["optimized"] == result["optimized"]
     with np.load(out / "arrays.npz") as arrays:
-        assert arrays["history_objective"].shape == (STARTS, STEPS + 1)
+        assert arrays["history_objective"].shape == (len(kinds), STEPS + 1)
 
 
 def test_positions_with_a_rigid_aileron_exit_2_with_one_line():
-    run = harwing("optimize", "--set", "model.n_aileron=1")
+    run = harwing("optimize", "--set", "model.n_aileron=1", "--variables", "positions")
     assert_invalid(run, "positions cannot change anything with model.n_aileron = 1")
+
+
+def test_a_first_try_with_no_options_runs_the_sizes_and_says_so():
+    run = harwing("optimize", "--json")
+    assert run.code == 0, run
+    assert run.json["variables"] == ["viscous_size"]
+    assert "positions left out" in run.json["notes"][0]
+    assert "positions left out" in run.err
 
 
 def test_reproduce_design_section(soft, tmp_path):
@@ -309,17 +319,29 @@ def test_reproduce_design_section(soft, tmp_path):
     }
 
 
-def test_least_budget_brackets_and_bisects_a_known_threshold():
-    """Problem (b)'s outer loop on a stand-in whose best flutter speed reaches the target
-    from a budget of exactly 21.7: doubling from 5 brackets it, bisection closes it to
-    BUDGET_RTOL, and every trial is recorded once."""
-    from harwing_jax.services.design_budget import BUDGET_RTOL, least_budget
+@pytest.mark.parametrize("smooth", [False, True])
+def test_least_budget_brackets_and_closes_a_known_threshold(smooth):
+    """Problem (b)'s outer loop on stand-ins whose best flutter speed reaches the target
+    at a budget of exactly 21.7: a jump (regula falsi must fall back to bisection) and a
+    smooth rise (Illinois converges fast). Doubling from 5 brackets it, the bracket closes
+    to BUDGET_RTOL, and every trial is recorded once."""
+    from harwing_jax.services.design import BUDGET_RTOL, least_budget
 
     def best_speed(b):
+        if smooth:
+            return 18.0 + 2.0 * np.tanh((b - 21.7) / 10.0), b
         return (20.0 if b >= 21.7 else 15.0), b
 
-    found, trials, budget = least_budget(best_speed, 5.0, 18.0)
+    found, trials, budget = least_budget(best_speed, 12.0, 5.0, 18.0)
     assert 21.7 <= budget <= 21.7 * (1 + BUDGET_RTOL)
     assert found == budget
     tried = [t[0] for t in trials]
-    assert tried[:4] == [5.0, 10.0, 20.0, 40.0] and len(set(tried)) == len(tried)
+    assert tried[:5] == [0.0, 5.0, 10.0, 20.0, 40.0] and len(set(tried)) == len(tried)
+    assert len(tried) <= (12 if smooth else 25)
+
+
+def test_least_budget_is_zero_where_the_bare_wing_reaches_the_target():
+    from harwing_jax.services.design import least_budget
+
+    found, trials, budget = least_budget(lambda b: (30.0, b), 18.5, 5.0, 18.0)
+    assert found is None and budget == 0.0 and trials == [[0.0, 18.5]]

@@ -52,9 +52,9 @@ SHARDED = textwrap.dedent(
     three = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, n_aileron=3))
     for devices in (1, 2):
         rep = optimize(three, variables="viscous_size", starts=3, steps=2, method="adam",
-                       devices=devices)
+                       edges=False, devices=devices)
         out[f"optimize_{devices}"] = {k: np.asarray(v, float).tolist()
-                                      for k, v in rep.history.items()}
+                                      for k, v in rep.history.arrays().items()}
         out[f"optimize_{devices}"]["best"] = rep.optimized.flutter_speed_m_s
     print(json.dumps(out))
     """

@@ -17,18 +17,20 @@ from .io import write_figure
 __all__ = ["history_figure", "layout_figure", "map_figure", "save_design_figures"]
 
 
-def history_figure(objective: np.ndarray, gradient_norm: np.ndarray, *, name: str, unit: str):
-    """objective, gradient_norm: (starts, steps + 1), NaN after a start stopped."""
+def history_figure(
+    objective: np.ndarray, kkt_residual: np.ndarray, *, name: str, unit: str, labels=None
+):
+    """objective, kkt_residual: (starts, steps + 1), NaN after a start stopped."""
     fig = Figure(figsize=(6.4, 5.2))
     top, bottom = fig.subplots(2, 1, sharex=True)
     for j in range(objective.shape[0]):
-        label = "configured design" if j == 0 else f"start {j}"
+        label = labels[j] if labels else ("configured design" if j == 0 else f"start {j}")
         top.plot(objective[j], lw=1.4 if j == 0 else 0.9, label=label)
-        bottom.semilogy(np.abs(gradient_norm[j]), lw=1.4 if j == 0 else 0.9)
-    top.set_ylabel(f"{name}" + (f" ({unit})" if unit else ""))
-    top.legend(fontsize=7, ncol=2)
+        bottom.semilogy(np.abs(kkt_residual[j]), lw=1.4 if j == 0 else 0.9)
+    top.set_ylabel(name.replace("-", " ") + (f" ({unit})" if unit else ""))
+    top.legend(fontsize=6, ncol=2)
     top.grid(alpha=0.3)
-    bottom.set_ylabel("projected gradient norm")
+    bottom.set_ylabel("KKT residual")
     bottom.set_xlabel("step")
     bottom.grid(alpha=0.3)
     fig.tight_layout()
@@ -86,22 +88,27 @@ def map_figure(y1, y2, values, paths, *, name: str, unit: str, best=None):
         ax.plot(*best, "*", color="gold", ms=12, mec="k")
     ax.set_xlabel("y1 (m)")
     ax.set_ylabel("y2 (m)")
-    ax.set_title("objective at the optimised sizes; paths of every start", fontsize=9)
+    ax.set_title(
+        "objective with the optimised total shared evenly; paths of every start", fontsize=9
+    )
     fig.tight_layout()
     return fig
 
 
-def save_design_figures(out, result: dict, history: dict, semispan: float, grid=None):
-    """Write the figures into ``out``; returns their paths."""
+def save_design_figures(out, result: dict, history, semispan: float, grid=None):
+    """Write the figures into ``out`` (``history``: an OptimizeHistory); returns their
+    paths."""
     out = pathlib.Path(out)
+    labels = [s["kind"] for s in result.get("starts", [])] or None
     paths = [
         write_figure(
             out / "optimize_history.png",
             history_figure(
-                history["objective"],
-                history["gradient_norm"],
+                history.objective,
+                history.kkt_residual,
                 name=result["objective"],
                 unit=result["objective_unit"],
+                labels=labels,
             ),
         ),
         write_figure(

@@ -262,8 +262,7 @@ with the paper's single aileron shape every station sees the same motion."""
 
 def _stage_design(cfg: Config, out: pathlib.Path, progress):
     """The optimised passive design against the paper's layout, same total size."""
-    from ..services.design import optimize
-    from ..services.design_map import objective_map
+    from ..services.design import objective_map, optimize
     from .plots_design import save_design_figures
 
     if cfg.dampers.n_dampers != 2:

@@ -2,79 +2,96 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from .common import add_common, add_parallel, load, progress, write
+from .common import Once, add_common, add_parallel, load, progress, write
 
 __all__ = ["COMMANDS", "add_parsers"]
 
 
 def add_parsers(sub) -> None:
-    from ...services.design import OBJECTIVES
+    from ...design.registry import OBJECTIVES
 
     p = sub.add_parser(
         "optimize",
         help="optimise the damper design (positions, sizes, lever arm) by exact gradients",
-        description="Projected Adam (optax) from the configured design and --starts - 1 "
-        "more spread over the feasible set, in one compiled program; every start's best "
+        description="An active-set SQP on exact gradients (BFGS curvature, bounds and the "
+        "budget held exactly, a KKT test to stop) from the configured design, a Latin "
+        "hypercube and the edges of the box (a damper alone, at the root or the tip), the "
+        "best design then polished by moving or removing each damper; every start's best "
         "design is verified by a full flutter search. Problem (a): the objective under a "
         "total viscous-size budget; problem (b), --target-speed U: the least total size "
-        "with no flutter below U (bisection on the budget).",
+        "with no flutter below U. Defaults follow the objective.",
     )
     add_common(p)
     p.add_argument(
         "--objective",
-        default="flutter-speed",
-        choices=OBJECTIVES,
-        help="flutter-speed (m/s, maximised); margin (KS bound of the least damping ratio "
-        "up to --speed, maximised); energy (time integral of the free response's energy "
-        "over its initial value at --speed, s, minimised); time-energy (the same for the "
-        "MR dampers under the clipped-optimal law, by diffrax)",
+        default=None,
+        action=Once,
+        choices=[o.name for o in OBJECTIVES],
+        help="; ".join(f"{o.name}: {o.description}" for o in OBJECTIVES)
+        + " (default flutter-speed)",
     )
     p.add_argument(
         "--variables",
         default=None,
-        help="comma-separated subset of positions,viscous_size,lever_arm (default "
-        "positions,viscous_size; positions,lever_arm for time-energy)",
+        action=Once,
+        help="comma-separated subset of positions,viscous_size,lever_arm (default: the "
+        "objective's, positions,viscous_size; sizes alone where model.n_aileron = 1, since "
+        "positions then change nothing; positions,lever_arm for time-energy)",
     )
     p.add_argument(
         "--budget",
         type=float,
         default=None,
+        action=Once,
         help="largest total viscous size, N m s/rad (default: the configured total)",
     )
     p.add_argument(
         "--target-speed",
         type=float,
         default=None,
+        action=Once,
         help="problem (b): the least total viscous size with no flutter below this, m/s",
     )
     p.add_argument(
         "--speed",
         type=float,
         default=None,
+        action=Once,
         help="m/s: where the energy objectives run (default 1.1 x the uncontrolled "
         "flutter speed) and up to where the margin looks (default 1.1 x the configured "
-        "design's flutter speed)",
+        "design's flutter speed; at most flutter.speed_max)",
     )
-    p.add_argument("--starts", type=int, default=None, help="starts (default 8; time-energy 2)")
+    p.add_argument(
+        "--starts",
+        type=int,
+        default=None,
+        action=Once,
+        help="spread starts: the configured design and a Latin hypercube (default 8; "
+        "time-energy 2); with more than one, the box's edges are starts too and the best "
+        "design is polished",
+    )
     p.add_argument(
         "--steps",
         type=int,
         default=None,
-        help="most steps per start (default 150; time-energy 25)",
+        action=Once,
+        help="most steps per start (default 100; time-energy 25)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the extra starts (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=None, action=Once, help="seed of the spread starts (0)"
+    )
     p.add_argument(
         "--method",
         default=None,
-        choices=("lbfgs", "adam"),
-        help="lbfgs (optax L-BFGS with a zoom line search on a smooth reparametrisation; "
-        "default) or adam (projected Adam; the time-energy objective's only choice)",
+        action=Once,
+        choices=("sqp", "adam"),
+        help="sqp (active-set SQP with BFGS; the default) or adam (projected Adam; the "
+        "time-energy objective's only choice)",
     )
     p.add_argument(
         "--control",
         default=None,
+        action=Once,
         choices=("passive", "clipped"),
         help="passive (viscous dampers; default) or clipped (MR dampers; time-energy, its "
         "default)",
@@ -83,26 +100,20 @@ def add_parsers(sub) -> None:
 
 
 def cmd_optimize(args) -> dict:
-    from ...services.design import optimize
-    from ...services.design_map import objective_map
+    from ...services.design import objective_map, optimize
 
     cfg = load(args)
-    time_domain = args.objective == "time-energy"
-    variables = args.variables or (
-        "positions,lever_arm" if time_domain else "positions,viscous_size"
-    )
-    control = args.control or ("clipped" if time_domain else "passive")
     rep = optimize(
         cfg,
-        objective=args.objective,
-        variables=variables,
-        control=control,
+        objective=args.objective or "flutter-speed",
+        variables=args.variables,
+        control=args.control,
         budget=args.budget,
         target_speed=args.target_speed,
         speed=args.speed,
         starts=args.starts,
         steps=args.steps,
-        seed=args.seed,
+        seed=0 if args.seed is None else args.seed,
         method=args.method,
         progress=progress,
         devices=args.devices,
@@ -119,6 +130,7 @@ def cmd_optimize(args) -> dict:
         from ..plots_design import save_design_figures
 
         grid = None
+        time_domain = not rep.starts or args.objective == "time-energy"
         if cfg.dampers.n_dampers == 2 and "positions" in rep.variables and not time_domain:
             progress("the objective over (y1, y2) for the map")
             grid = objective_map(cfg, rep)
@@ -126,9 +138,9 @@ def cmd_optimize(args) -> dict:
             args.out, result, rep.history, float(cfg.wing.semispan), grid
         )
         result["figures"] = [f.name for f in figures]
-        arrays = {f"history_{k}": np.asarray(v) for k, v in rep.history.items()}
+        arrays = rep.history.arrays()
         if grid is not None:
-            arrays.update(map_y=np.asarray(grid[0]), map_values=np.asarray(grid[2]))
+            arrays.update(map_y=grid[0], map_values=grid[2])
         write(args.out, cfg, result, **arrays)
     return result
 
