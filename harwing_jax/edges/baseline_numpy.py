@@ -4,7 +4,12 @@ cold-start row can run this very file as a script::
 
     python baseline_numpy.py matrices.npz     # arrays A0, A1, A2, lo, hi
 
-prints ``{"flutter_speed_m_s": ..., "imported_jax": false}``.
+prints ``{"flutter_speed_m_s": ..., "imported_jax": false}``; and ::
+
+    python baseline_numpy.py design design.npz  # the exported plant, x0, lo, hi, starts
+
+runs the multi-start SLSQP damper design (:func:`design_multistart`) and prints its best
+flutter speed, design and evaluation count.
 
 The flutter speed: ``numpy.linalg.eigvals`` of the state matrix A0 + U A1 + U^2 A2 on the
 whole 0.5 m/s grid as one stacked call, the first sign change of the largest oscillatory
@@ -33,6 +38,7 @@ __all__ = [
     "aileron_rows",
     "clipped_optimal_run",
     "design_flutter_speed",
+    "design_multistart",
     "design_polynomial",
     "design_slsqp",
     "flutter_bracket",
@@ -147,6 +153,34 @@ def design_slsqp(fun, x0, semispan: float, budget: float, jac=None):
     return res, calls[0]
 
 
+def design_multistart(m: dict, x0, lo: float, hi: float, starts: int = 8, seed: int = 0):
+    """The multi-start script a SciPy user writes for the damper design: SLSQP with finite
+    differences (:func:`design_slsqp`) from the configured design x0 and ``starts - 1``
+    designs drawn at random (positions uniform on the span, the budget split at random),
+    the best kept. Returns (best OptimizeResult, its flutter speed m/s, evaluations)."""
+    x0 = np.asarray(x0, dtype=float)
+    nd = x0.shape[0] // 2
+    semispan, budget = float(m["semispan"]), float(np.sum(x0[nd:]))
+    rng = np.random.default_rng(seed)
+
+    def speed(x):
+        return design_flutter_speed(m, x, lo, hi)
+
+    best, calls = None, 0
+    for k in range(starts):
+        if k == 0:
+            start = x0
+        else:
+            start = np.concatenate(
+                [rng.random(nd) * semispan, rng.dirichlet(np.ones(nd)) * budget]
+            )
+        res, n = design_slsqp(speed, start, semispan, budget)
+        calls += n
+        if np.isfinite(res.fun) and (best is None or res.fun < best.fun):
+            best = res
+    return best, -float(best.fun), calls
+
+
 def clipped_optimal_run(m: dict, x0, duration: float, fs: float, rtol: float, atol: float):
     """The clipped-optimal loop on matrices formed once (``m``: the plant's A, B, damper
     shapes S and sensors C, the LQG design fixed at the speed, the MR device's constants):
@@ -189,6 +223,18 @@ def clipped_optimal_run(m: dict, x0, duration: float, fs: float, rtol: float, at
 
 
 def main(argv) -> None:
+    if argv and argv[0] == "design":
+        data = dict(np.load(argv[1]))
+        lo, hi = float(data["lo"]), float(data["hi"])
+        res, speed, calls = design_multistart(data, data["x0"], lo, hi, int(data["starts"]))
+        out = {
+            "flutter_speed_m_s": speed,
+            "x": res.x.tolist(),
+            "evaluations": calls,
+            "imported_jax": "jax" in sys.modules,
+        }
+        print(json.dumps(out))
+        return
     data = np.load(argv[0])
     P = np.stack([data["A0"], data["A1"], data["A2"]])
     U = flutter_speed(P, float(data["lo"]), float(data["hi"]))

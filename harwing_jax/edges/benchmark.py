@@ -16,7 +16,9 @@ The ``optimize`` rows (:mod:`harwing_jax.edges.benchmark_optimize`) time the dam
 optimisation against SciPy's SLSQP, with finite differences (``optimize``) and driven by this
 code's exact gradient (``optimize_exact_gradient``), on the same problem from the same start.
 There each optimum's flutter speed must be the same by either side's flutter function, and
-the optima must agree to 0.1 % in flutter speed.
+the optima must agree to 1e-6 in flutter speed; their pairs are timed in turn (baseline,
+this code, baseline, ...), and their ratio is the median of the pairs' ratios, with the
+ratio of the least times and the range of the pairs' ratios beside it (``paired``).
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from ..services.batch import vary, with_value
 from ..services.sweep import sweep
 from . import baseline_numpy, benchmark_optimize
 from .benchmark_scale import members_row, sharded_grid_row
-from .benchmark_time import batched_time, closed_loop_run, median_time, timed
+from .benchmark_time import batched_time, closed_loop_run, load_average, median_time, timed
 
 __all__ = ["run"]
 
@@ -303,12 +305,18 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     progress(f"{n_time} speeds: one vmapped call against {n_time} calls")
     times["batched_time"] = dict(zip(("baseline", "harwing"), batched_time(n_time, 2.0)))
     optimize = benchmark_optimize.optimize_row(quick, progress)
-    times.update(optimize["times"])
+    pairs = optimize["times"]
+    for name, pair in pairs.items():
+        times[name] = {"baseline": min(pair.baseline), "harwing": min(pair.ours)}
     progress("cold start")
     cold, cached, numpy_s = _cold_start(3 if quick else 5)
+    ratios = {k: v["baseline"] / v["harwing"] for k, v in times.items()}
+    ratios.update({k: p.ratio_median for k, p in pairs.items()})
     return {
-        "ratios": {k: v["baseline"] / v["harwing"] for k, v in times.items()},
+        "ratios": ratios,
         "times_s": times,
+        "paired": {k: p.summary() for k, p in pairs.items()},
+        "load_average": load_average(),
         "baselines": {k: BASELINES[k] for k in times},
         "baseline_states": states,
         "cold_start_s": cold,

@@ -1,24 +1,29 @@
-"""The ``optimize`` rows of ``harwing benchmark``: the design optimisation
-(:func:`harwing_jax.services.design.optimize`, projected Adam on exact gradients with
-warm-started flutter searches) against ``scipy.optimize.minimize`` with SLSQP on the NumPy
-baseline of the same matrices (:func:`.baseline_numpy.design_slsqp`).
+"""The ``optimize`` rows of ``harwing benchmark``: the damper design optimisation
+(:func:`harwing_jax.services.design.optimize`, the active-set SQP on exact gradients with
+warm-started flutter searches) against ``scipy.optimize.minimize`` with SLSQP, the method
+a SciPy user would choose here (the budget is a linear constraint that L-BFGS-B's bounds
+cannot express).
 
 The problem: the soft-aileron wing (:data:`SETS`), two dampers, positions and viscous sizes
-moved, the passive flutter speed maximised with the total size within the configured total,
-from the configured design (one start). SLSQP, because the budget is a linear constraint
-that L-BFGS-B's bounds cannot express.
+moved, the passive flutter speed maximised with the total size within the configured total.
 
-The baseline's plant is exported once (A0, A1, A2 without dampers, the aileron columns of
-M^-1); every design re-forms only the damper term, with the aileron shapes evaluated in
-NumPy, so it solves exactly the matrices this code solves (checked to 1e-12 before any
-time counts). Two baselines: SciPy's finite differences, and SLSQP driven by this code's
-exact gradient (jitted :func:`harwing_jax.programs.flutter_value_and_grad`). Each optimum is
-verified by the other side's flutter speed function, then the optima are compared.
+- ``optimize``: one start from the configured design, against SLSQP with SciPy's finite
+  differences on the NumPy baseline of the same matrices
+  (:func:`.baseline_numpy.design_slsqp`; the plant exported once, A0, A1, A2 without
+  dampers and the aileron columns of M^-1, every design re-forming only the damper term,
+  checked against this code's matrices to 1e-12 before any time counts);
+- ``optimize_exact_gradient``: the same start, against SLSQP driven by this code's exact
+  gradient (jitted :func:`harwing_jax.programs.flutter_value_and_grad`, a full search per
+  evaluation);
+- ``optimize_process``: whole processes, a warm ``harwing optimize --json`` (its default
+  starts, the box's edges and the polish included) against
+  :func:`.baseline_numpy.design_multistart` run as a script (8 SLSQP starts, finite
+  differences) on the exported matrices.
 
-Also the per-step cost of the warm start: :meth:`FlutterSpeed.evaluate` from the previous
-step's evaluation against a cold :meth:`FlutterSpeed.__call__`, on the optimiser's own path.
+Every pair is timed in turn (:func:`.benchmark_time.paired`), and each optimum is judged by
+both sides' flutter speed functions; the optima must agree to 1e-6 in flutter speed.
 
-:func:`optimize_row` runs this row alone::
+:func:`optimize_row` runs the rows alone::
 
     python -c "import jax; jax.config.update('jax_enable_x64', True); \\
         from harwing_jax.edges.benchmark_optimize import optimize_row; \\
@@ -28,40 +33,49 @@ step's evaluation against a cold :meth:`FlutterSpeed.__call__`, on the optimiser
 from __future__ import annotations
 
 import dataclasses
-import statistics
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
 from .. import programs
-from ..analysis.flutter import no_grad
 from ..config import load_config
 from ..control import scheme_named
-from ..design import DesignSpace, FlutterSpeed
+from ..design import DesignSpace
 from ..model import assemble, compact_lag, generalized_aero, structural_model
 from ..services import api
 from ..services.design import optimize
 from ..services.prepare import resolve_scheme, resolve_search
-from ..status import Status
 from . import baseline_numpy
-from .benchmark_time import median_time, timed
+from .benchmark_time import paired
 
-__all__ = ["BASELINES", "SETS", "export", "optimize_row", "problem"]
+__all__ = ["BASELINES", "SETS", "exact_gradient_slsqp", "export", "optimize_row", "problem"]
 
 SETS = ("model.n_aileron=3", "wing.aileron_stiffness=14.0")
 """The soft-aileron wing of issue 14, where the damper positions matter."""
 VARIABLES = ("positions", "viscous_size")
-OPTIMA_RTOL = 1e-3
-"""How close the two optimisers' flutter speeds must be."""
+OPTIMA_RTOL = 1e-6
+"""How close the optimisers' flutter speeds must be."""
 SAME_FUNCTION_RTOL = 1e-9
 """One design's flutter speed from this code and from the baseline: the same crossing."""
+PROCESS_STARTS = 8
+"""Starts of the SciPy script of the whole-process row."""
 
 BASELINES = {
     "optimize": "scipy.optimize.minimize SLSQP, finite differences, on the NumPy "
     "grid + brentq flutter speed of the exported plant (positions through the aileron shapes)",
     "optimize_exact_gradient": "scipy.optimize.minimize SLSQP driven by this code's jitted "
     "flutter_value_and_grad (a full search per evaluation)",
+    "optimize_process": "a Python process running 8 SLSQP starts (finite differences, NumPy "
+    "flutter speed) on the exported plant, against a warm `harwing optimize --json`",
 }
 
 
@@ -152,59 +166,35 @@ def _value_and_grad(parameters, scheme, search, space, x):
     return cp.flutter_speed, cp.flutter_status, jnp.concatenate([g.positions, g.viscous_size])
 
 
-_cold = eqx.filter_jit(lambda objective, parameters: objective(parameters))
-_warm = eqx.filter_jit(lambda objective, parameters, hint: objective.evaluate(parameters, hint))
-
-
-@eqx.filter_jit
-def _warm_accepted(objective, parameters, hint):
-    # The evaluation's value is the same whichever branch ran; only the warm start's own
-    # test says whether a timed warm step was a warm step and not the full search again.
-    loop = programs.flutter_loop(parameters, objective.scheme)
-    return objective.warm_start(no_grad(loop), hint)[2]
-
-
-def _warm_steps(cfg, path, repeats):
-    """Median seconds per warm evaluation and per cold search over consecutive designs of
-    ``path`` (each warm-started from its predecessor's cold evaluation), and how many warm
-    starts were accepted rather than falling back to the full search."""
-    objective = FlutterSpeed(resolve_scheme(cfg, "passive"), resolve_search(cfg))
-    base = programs.as_arrays(cfg.parameters)
+def exact_gradient_slsqp(cfg, x0=None):
+    """SLSQP (SciPy's defaults) on this code's exact value and gradient from x0 (default
+    the configured design): (OptimizeResult, evaluations)."""
+    scheme, search = resolve_scheme(cfg, "passive"), resolve_search(cfg)
+    parameters = programs.as_arrays(cfg.parameters)
     space = _space(cfg)
-    params = [space.set(base, jnp.asarray(x)) for x in path]
-    colds = [_cold(objective, p) for p in params]
-    warm_s, cold_s, accepted = [], [], 0
-    for k in range(1, len(params)):
-        p, hint = params[k], colds[k - 1]
-        ev = _warm(objective, p, hint)
-        if int(ev.status) != Status.FOUND or int(colds[k].status) != Status.FOUND:
-            raise FloatingPointError(f"benchmark: no flutter point at step {k} of the path")
-        _agree("warm and cold flutter speeds", float(ev.value), float(colds[k].value), 1e-9)
-        accepted += bool(_warm_accepted(objective, p, hint))
-        warm_s.append(
-            median_time(lambda: _warm(objective, p, hint).value.block_until_ready(), repeats)
-        )
-        cold_s.append(median_time(lambda: _cold(objective, p).value.block_until_ready(), repeats))
-    return statistics.median(warm_s), statistics.median(cold_s), accepted, len(warm_s)
+
+    def exact(x):
+        v, _, g = _value_and_grad(parameters, scheme, search, space, jnp.asarray(x))
+        return float(v), np.asarray(g)
+
+    x0 = _x(cfg) if x0 is None else np.asarray(x0, float)
+    budget = float(np.sum(cfg.dampers.viscous_size))
+    return baseline_numpy.design_slsqp(exact, x0, float(cfg.wing.semispan), budget, jac=True)
 
 
 def optimize_row(quick: bool = False, progress=lambda msg: None) -> dict:
-    """Times (``{"optimize": ..., "optimize_exact_gradient": ...}``, each baseline and
-    harwing seconds) and the details: each optimiser's design, flutter speed as verified by
-    the other side, evaluations, and the warm start's cost against a cold search."""
-    repeats = 3 if quick else 9
-    base_repeats = 1 if quick else 3
+    """Paired times of the three rows and the details: each optimiser's design, its flutter
+    speed as verified by the other side, and the evaluations."""
+    repeats = 2 if quick else 5
     cfg = problem()
-    space = _space(cfg)
     x0 = _x(cfg)
     semispan, budget = float(cfg.wing.semispan), float(np.sum(cfg.dampers.viscous_size))
     lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
     m = export(cfg)
 
-    progress("optimize: harwing (compiling first)")
+    progress("optimize: harwing, one start (compiling first)")
     report = optimize(cfg, starts=1)
     ours = np.concatenate([report.optimized.damper_positions_m, report.optimized.viscous_size])
-    t_ours = median_time(lambda: optimize(cfg, starts=1), repeats, warm_up=False)
     _agree(
         "initial flutter speeds",
         baseline_numpy.design_flutter_speed(m, x0, lo, hi),
@@ -212,28 +202,19 @@ def optimize_row(quick: bool = False, progress=lambda msg: None) -> dict:
         SAME_FUNCTION_RTOL,
     )
 
-    progress("optimize: SciPy SLSQP with finite differences")
-
     def fd_speed(x):
         return baseline_numpy.design_flutter_speed(m, x, lo, hi)
 
-    (fd, fd_evals), t_fd = timed(
-        lambda: baseline_numpy.design_slsqp(fd_speed, x0, semispan, budget), base_repeats
+    progress("optimize: SciPy SLSQP with finite differences, and this code, in turn")
+    fd, fd_evals = baseline_numpy.design_slsqp(fd_speed, x0, semispan, budget)
+    fd_times = paired(
+        lambda: baseline_numpy.design_slsqp(fd_speed, x0, semispan, budget),
+        lambda: optimize(cfg, starts=1),
+        repeats,
     )
-
-    progress("optimize: SciPy SLSQP on this code's exact gradient")
-    scheme, search = resolve_scheme(cfg, "passive"), resolve_search(cfg)
-    parameters = programs.as_arrays(cfg.parameters)
-
-    def exact(x):
-        v, status, g = _value_and_grad(parameters, scheme, search, space, jnp.asarray(x))
-        return float(v), np.asarray(g)
-
-    exact(x0)  # compiled before any time counts, as this code's side is
-    (ex, ex_evals), t_ex = timed(
-        lambda: baseline_numpy.design_slsqp(exact, x0, semispan, budget, jac=True),
-        base_repeats,
-    )
+    progress("optimize: SciPy SLSQP on this code's exact gradient, and this code, in turn")
+    ex, ex_evals = exact_gradient_slsqp(cfg)  # compiled before any time counts
+    ex_times = paired(lambda: exact_gradient_slsqp(cfg), lambda: optimize(cfg, starts=1), repeats)
 
     # Each optimum judged by the other side's flutter speed function (and its own).
     ours_speed = report.optimized.flutter_speed_m_s
@@ -246,26 +227,22 @@ def optimize_row(quick: bool = False, progress=lambda msg: None) -> dict:
         _agree(f"{name}'s optimum by both sides", by_harwing, by_numpy, SAME_FUNCTION_RTOL)
         optima[name] = (res.x, by_harwing)
     gaps = {k: v[1] / ours_speed - 1.0 for k, v in optima.items() if k != "harwing"}
-    agree = all(abs(g) <= OPTIMA_RTOL for g in gaps.values())
-    higher = max(optima, key=lambda k: optima[k][1])
-    if not agree:
+    if not all(abs(g) <= OPTIMA_RTOL for g in gaps.values()):
         raise AssertionError(
-            "optimize: the optima differ by more than 0.1 % in flutter speed ("
-            + ", ".join(f"{k} {v[1]:.6g} m/s" for k, v in optima.items())
-            + f"); {higher} is higher"
+            "optimize: the optima differ by more than 1e-6 in flutter speed ("
+            + ", ".join(f"{k} {v[1]:.10g} m/s" for k, v in optima.items())
+            + ")"
         )
 
-    progress("optimize: warm-started flutter evaluations against cold searches")
-    h = report.history
-    path = np.asarray(h["variables"][0])[np.asarray(h["accepted"][0], bool)]
-    path = path[: 8 if quick else len(path)]
-    t_warm, t_cold, accepted, pairs = _warm_steps(cfg, path, repeats)
+    progress(f"optimize: whole processes, harwing optimize against {PROCESS_STARTS} SLSQP starts")
+    process = _process_row(cfg, m, 1 if quick else 3)
 
-    evaluations = report.evaluations
+    start = report.starts[0]
     return {
         "times": {
-            "optimize": {"baseline": t_fd, "harwing": t_ours},
-            "optimize_exact_gradient": {"baseline": t_ex, "harwing": t_ours},
+            "optimize": fd_times,
+            "optimize_exact_gradient": ex_times,
+            "optimize_process": process.pop("times"),
         },
         "details": {
             "problem": {
@@ -281,27 +258,75 @@ def optimize_row(quick: bool = False, progress=lambda msg: None) -> dict:
                 for k, (x, v) in optima.items()
             },
             "optima_relative_gap": gaps,
-            "optima_agree": agree,
-            "higher": higher,
             "evaluations": {
-                # Values and gradients, L-BFGS's line searches included; the report's designs
-                # are verified after by 2 cold searches and 2 full flutter analyses.
-                "harwing": evaluations,
-                "harwing_verification": 4,
+                # Values with gradients, line searches included; the reported designs are
+                # then verified by cold searches, which SLSQP does not do.
+                "harwing": report.evaluations,
                 "scipy_fd": fd_evals,
                 "scipy_exact_gradient": ex_evals,
             },
+            "harwing_steps": start.steps,
+            "harwing_status": start.status.name.lower(),
+            "harwing_kkt_residual": start.kkt_residual,
+            "harwing_multipliers": start.multipliers,
             "scipy_status": {"fd": fd.message, "exact_gradient": ex.message},
             "scipy_iterations": {"fd": int(fd.nit), "exact_gradient": int(ex.nit)},
-            "harwing_converged": report.converged,
-            "harwing_stopped": report.starts[0]["stopped"],
-            # Per objective evaluation, the whole call (its verification included) shared out.
-            "harwing_evaluation_s": t_ours / evaluations,
-            "scipy_fd_evaluation_s": t_fd / fd_evals,
-            "scipy_exact_gradient_evaluation_s": t_ex / ex_evals,
-            "warm_evaluation_s": t_warm,
-            "cold_search_s": t_cold,
-            "warm_over_cold": t_warm / t_cold,
-            "warm_accepted": f"{accepted}/{pairs}",
+            "process": process,
         },
+    }
+
+
+def _process_row(cfg, m: dict, repeats: int) -> dict:
+    """Whole-process times, in turn: a warm ``harwing optimize --json`` (its cache filled
+    by one untimed run) and the SciPy script of :func:`.baseline_numpy.design_multistart`
+    on the exported plant; both optima checked against each other."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        np.savez(
+            tmp / "design.npz",
+            **m,
+            x0=_x(cfg),
+            lo=cfg.flutter.speed_min,
+            hi=cfg.flutter.speed_max,
+            starts=PROCESS_STARTS,
+        )
+        script = shutil.copy(baseline_numpy.__file__, tmp / "baseline_numpy.py")
+        sets = sum((["--set", s] for s in SETS), [])
+        ours_cmd = [sys.executable, "-m", "harwing_jax.edges.cli", "optimize", *sets, "--json"]
+        base_cmd = [sys.executable, str(script), "design", str(tmp / "design.npz")]
+        env = dict(os.environ)
+        env.pop("HARWING_NO_CACHE", None)
+        results = {}
+
+        def launch(name, cmd):
+            def go():
+                out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                results[name] = json.loads(out.stdout)
+
+            return go
+
+        launch("harwing", ours_cmd)()  # fills the cache: the row is the warm command
+        t = time.perf_counter()
+        launch("harwing", ours_cmd)()
+        warm_once = time.perf_counter() - t
+        times = paired(launch("scipy", base_cmd), launch("harwing", ours_cmd), repeats)
+    theirs = results["scipy"]
+    if theirs["imported_jax"]:
+        raise RuntimeError("benchmark: the NumPy design script imported JAX")
+    mine = results["harwing"]["optimized"]["flutter_speed_m_s"]
+    # The script's best design judged by this code's flutter function too.
+    by_harwing = _speed_of(cfg, theirs["x"])
+    _agree("the SciPy script's optimum by both sides", by_harwing, theirs["flutter_speed_m_s"],
+           SAME_FUNCTION_RTOL)  # fmt: skip
+    _agree("the whole processes' optima", by_harwing, mine, OPTIMA_RTOL)
+    return {
+        "times": times,
+        "harwing_flutter_speed_m_s": mine,
+        "scipy_flutter_speed_m_s": by_harwing,
+        "relative_gap": by_harwing / mine - 1.0,
+        "harwing_starts": len(results["harwing"]["starts"]),
+        "harwing_evaluations": results["harwing"]["evaluations"],
+        "scipy_starts": PROCESS_STARTS,
+        "scipy_evaluations": theirs["evaluations"],
+        "harwing_warm_check_s": warm_once,
     }

@@ -7,6 +7,8 @@ the controller's design at the speed inside the timed call."""
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import statistics
 import time
 
@@ -19,10 +21,18 @@ from .. import presets, programs
 from ..control import build_loop, scheme_named
 from ..programs import RunOptions
 from ..services.timedomain import initial_state
-from ..simulate import replace_controller
+from ..simulate import Integrator, replace_controller
 from . import baseline_numpy
 
-__all__ = ["batched_time", "closed_loop_run", "median_time", "timed"]
+__all__ = [
+    "Paired",
+    "load_average",
+    "paired",
+    "batched_time",
+    "closed_loop_run",
+    "median_time",
+    "timed",
+]
 
 _closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
 _growth_rates = eqx.filter_jit(programs.growth_rates)
@@ -50,6 +60,63 @@ def best_time(fn, repeats: int, warm_up: bool = True) -> float:
     """The least seconds of ``repeats`` calls of ``fn`` (:func:`_times`): for rows of whole
     batches, timed a few times each."""
     return min(_times(fn, repeats, warm_up))
+
+
+@dataclasses.dataclass(frozen=True)
+class Paired:
+    """Seconds of a baseline and of this code, timed in turn (baseline, ours, baseline,
+    ours, ...), so that a change of the machine's load falls on both sides of a pair and
+    shows in the spread of the ratios rather than in their verdict."""
+
+    baseline: list
+    ours: list
+
+    @property
+    def ratios(self) -> list:
+        """Baseline over this code, pair by pair."""
+        return [b / o for b, o in zip(self.baseline, self.ours, strict=True)]
+
+    @property
+    def ratio_min(self) -> float:
+        """The ratio of the two sides' least times (each at its best)."""
+        return min(self.baseline) / min(self.ours)
+
+    @property
+    def ratio_median(self) -> float:
+        """The median of the pairs' ratios."""
+        return statistics.median(self.ratios)
+
+    def summary(self) -> dict:
+        return {
+            "baseline_min_s": min(self.baseline),
+            "baseline_median_s": statistics.median(self.baseline),
+            "harwing_min_s": min(self.ours),
+            "harwing_median_s": statistics.median(self.ours),
+            "ratio_min": self.ratio_min,
+            "ratio_median": self.ratio_median,
+            "ratio_range": [min(self.ratios), max(self.ratios)],
+            "pairs": len(self.ours),
+        }
+
+
+def paired(baseline, ours, repeats: int) -> Paired:
+    """``repeats`` interleaved pairs of calls of ``baseline`` and ``ours`` (both already
+    warm: nothing here compiles)."""
+    base, mine = [], []
+    for _ in range(repeats):
+        for fn, into in ((baseline, base), (ours, mine)):
+            t = time.perf_counter()
+            fn()
+            into.append(time.perf_counter() - t)
+    return Paired(base, mine)
+
+
+def load_average() -> list:
+    """The machine's 1, 5 and 15 minute load averages (empty where the OS has none)."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # pragma: no cover
+        return []
 
 
 def timed(fn, repeats: int = 1):
@@ -104,7 +171,7 @@ def closed_loop_run(duration: float = 8.0) -> tuple[float, float]:
     ref, t_ref = timed(lambda: baseline_numpy.clipped_optimal_run(m, x0, *rest))
 
     parameters = programs.as_arrays(cfg.parameters)
-    options = RunOptions(*rest)
+    options = RunOptions(duration, sim.sample_rate, Integrator(rtol=sim.rtol, atol=sim.atol))
     scheme = scheme_named("clipped")
 
     def ours():
@@ -126,7 +193,7 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
     sim = cfg.simulation
     speeds = np.linspace(10.0, 16.0, n)
     parameters = programs.as_arrays(cfg.parameters)
-    options = RunOptions(duration, sim.sample_rate, sim.rtol, sim.atol)
+    options = RunOptions(duration, sim.sample_rate, Integrator(rtol=sim.rtol, atol=sim.atol))
     scheme, x0 = scheme_named("clipped"), jnp.asarray(x0)
     x0s = jnp.broadcast_to(x0, (n, x0.shape[0]))  # one initial state per member, all equal
 
