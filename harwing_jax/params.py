@@ -259,7 +259,7 @@ class FlutterSearch(eqx.Module):
     """In [1e-6, 1e6] m/s (``config.validation.SPEED_LOWEST``, ``SPEED_HIGHEST``)."""
     speed_max: float = setting("m/s", _POSITIVE)
     """Must exceed speed_min; in [1e-6, 1e6] m/s as well."""
-    n_speeds: int = setting("", Integer(3, 1000), default=20)
+    n_speeds: int = setting("", Integer(3, 1000), default=16)
     """Probes of the geometric grid that brackets the crossings before the refinement."""
 
 

@@ -27,7 +27,7 @@ def soft():
 @pytest.fixture(scope="module")
 def batch_point(soft):
     scheme = registry.scheme_named("passive")
-    search = programs.SearchRange(np.float64(0.5), np.float64(40.0), 20)
+    search = programs.SearchRange(np.float64(0.5), np.float64(40.0))  # the default grid
 
     @eqx.filter_jit
     def run(parameters, positions, sizes):
@@ -107,6 +107,44 @@ def test_random_designs_never_fail_where_a_grid_finds_a_crossing(
         else:
             assert status == Status.FOUND, (y[j], c[j], ref, status)
             assert float(point.flutter_speed[j]) == pytest.approx(ref, rel=1e-8), (y[j], c[j])
+
+
+def _onsets(state_matrices, parameters, y, c, speeds):
+    """Speeds of the dense grid where the largest oscillatory real part changes sign."""
+    e = np.linalg.eigvals(np.asarray(state_matrices(parameters, y, c, jnp.asarray(speeds))))
+    osc = (np.abs(e.imag) > 1e-9 * np.abs(e)) & (e.imag > 0)
+    positive = np.max(np.where(osc, e.real, -np.inf), axis=1) > 0
+    return speeds[np.flatnonzero(np.diff(positive.astype(int)))]
+
+
+def test_no_narrow_window_before_the_main_crossing_is_stepped_over(
+    soft, batch_point, state_matrices
+):
+    """Designs near the veering pair of the failing design, perturbed at random, where the
+    wing goes unstable, stable again and then unstable for good (an unstable window before
+    the main crossing, a fraction of the default grid's interval there: probes 31 % apart,
+    about 5 m/s near 17 m/s): the search must give the window's onset, as a NumPy grid at
+    0.02 m/s refined by brentq does."""
+    rng = np.random.default_rng(1)
+    k = 60
+    y = np.clip(np.array([3.569, 4.0]) + rng.normal(0.0, [0.3, 0.0], (k, 2)), 0.0, 4.0)
+    c = np.array([4.149, 4.642]) * np.exp(rng.normal(0.0, 0.25, (k, 2)))
+    parameters = programs.as_arrays(soft.parameters)
+    dense = np.arange(8.0, 30.0, 0.02)
+    windows = [
+        j for j in range(k) if _onsets(state_matrices, parameters, y[j], c[j], dense).size >= 3
+    ]
+    widths = [
+        np.diff(_onsets(state_matrices, parameters, y[j], c[j], dense)[:2])[0] for j in windows
+    ]
+    # The generator still makes what the test is about: windows, one at least narrower than
+    # a seventh of the grid's interval there.
+    assert len(windows) >= 3 and min(widths) < 0.75, widths
+    point = jax.device_get(batch_point(parameters, y[windows], c[windows]))
+    for i, j in enumerate(windows):
+        ref = _reference(state_matrices, parameters, y[j], c[j], lo=8.0, hi=30.0, n=1100)
+        assert int(point.flutter_status[i]) == Status.FOUND, (y[j], c[j])
+        assert float(point.flutter_speed[i]) == pytest.approx(ref, rel=1e-8), (y[j], c[j])
 
 
 def test_exported_programs_are_keyed_by_every_source_file():

@@ -78,7 +78,13 @@ def _hermite_peak(f0, m0, f1, m1):
 
 
 def _hermite_root(f0, m0, f1, m1):
-    """A root of the interpolant in [0, 1] when f0 <= 0 < f1 (bisection on the cubic)."""
+    """The earliest root of the interpolant in [0, 1] when f0 <= 0 < f1: the first of 32
+    sub-intervals where it turns positive, then bisection there. (A cubic may cross three
+    times, as a branch whose window and main crossing share an interval does; bisection
+    on the whole interval would find any of them.)"""
+    ts = jnp.linspace(0.0, 1.0, _SUBINTERVALS + 1)
+    k = jnp.argmax(hermite(f0, m0, f1, m1, ts) > 0)  # the first positive: f1 > 0 at t = 1
+    lo, hi = ts[jnp.maximum(k - 1, 0)], ts[k]
 
     def body(_, ab):
         a, b = ab
@@ -86,9 +92,13 @@ def _hermite_root(f0, m0, f1, m1):
         neg = hermite(f0, m0, f1, m1, m) <= 0
         return jnp.where(neg, m, a), jnp.where(neg, b, m)
 
-    # 30 halvings place the estimate to 1e-9 of the interval: Newton takes it from there.
-    a, b = jax.lax.fori_loop(0, 30, body, (jnp.zeros_like(f0), jnp.ones_like(f0)))
+    # 25 halvings of a 1/32 sub-interval place the estimate to 1e-9 of the interval:
+    # Newton takes it from there.
+    a, b = jax.lax.fori_loop(0, 25, body, (lo, hi))
     return jnp.where(f0 > 0, 0.0, 0.5 * (a + b))
+
+
+_SUBINTERVALS = 32
 
 
 def tangents_agree(la, ma, lb, mb):

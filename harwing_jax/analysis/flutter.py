@@ -34,6 +34,11 @@ from .spectrum import noise, probe, probes
 
 __all__ = ["CriticalPoint", "critical_point"]
 
+NOISE_MARGIN = 1e3
+"""How much the condition bound of an eigenvalue may underestimate the eigen-solver's error
+before a crossing judged resolved by it alone would be judged wrongly: far beyond the
+tenfold that :func:`~.spectrum.noise` guards against."""
+
 
 def no_grad(tree: PyTree) -> PyTree:
     """``tree`` with every float array cut from differentiation (the search's inputs)."""
@@ -93,8 +98,9 @@ class CriticalPoint(eqx.Module):
     """m/s; NaN unless ``divergence_status`` is FOUND. Not differentiated (zero gradient)."""
     divergence_status: Int[Array, ""]
     eigen_solves: Int[Array, ""]
-    """Eigenvalue problems solved by the whole search (two per probe; the divergence
-    refinement takes determinants, LU factorisations, instead)."""
+    """Eigenvalue problems solved by the whole search (one per probe, three more where the
+    eigen-solver's error is measured; the divergence refinement takes determinants, LU
+    factorisations, instead)."""
 
     @property
     def found(self) -> Bool[Array, ""]:
@@ -118,23 +124,33 @@ def _status(start_unstable, finite, out, lo):
 
 
 def _flutter(frozen: PyTree, grid, finite, upper_growing, lo):
-    """The refined flutter crossing, its status and how far the eigen-solver's error could
-    move it (m/s)."""
+    """The refined flutter crossing, its status, how far the eigen-solver's error could
+    move it (m/s), and whether that error had to be measured."""
     flut = refine(
         frozen, flutter_candidates(grid), lambda p: p.upper, start=finite & ~upper_growing
     )
     f_status = _status(upper_growing, finite, flut, lo)
     slope = jnp.minimum(jnp.abs(flut.rate.real), jnp.abs(flut.slope))
+    # The condition bound of the probe decides alone where even NOISE_MARGIN times it
+    # places the crossing to RESOLVED_DIGITS; only nearer the limit are three more solves
+    # spent measuring the eigen-solver's actual error.
+    limit = 10.0 ** (-RESOLVED_DIGITS) * flut.speed
+    measure = (flut.probes > 0) & ~(NOISE_MARGIN * flut.resolution <= limit * slope)
     spread = jax.lax.cond(
-        flut.probes > 0, noise, lambda *_: jnp.array(jnp.inf), frozen, flut.speed, flut.eigenvalue
+        measure,
+        noise,
+        lambda _, __, ___: jnp.where(flut.probes > 0, flut.resolution, jnp.inf),
+        frozen,
+        flut.speed,
+        flut.eigenvalue,
     )
     uncertainty = spread / slope
-    resolved = uncertainty <= 10.0 ** (-RESOLVED_DIGITS) * flut.speed
+    resolved = uncertainty <= limit
     # A crossing placed too loosely, or a refinement that ran out of steps amid the noise,
     # is beyond what float64 eigen-analysis can resolve.
     vague = (f_status == Status.FOUND) | (f_status == Status.NOT_CONVERGED)
     f_status = jnp.where(vague & ~resolved, Status.UNRESOLVED, f_status)
-    return flut, f_status, uncertainty
+    return flut, f_status, uncertainty, measure
 
 
 def _divergence(frozen: PyTree, grid, finite, real_growing):
@@ -164,7 +180,7 @@ def critical_point(
     system: PyTree,
     speed_min: Float[Array, ""],
     speed_max: Float[Array, ""],
-    n_speeds: int = 20,
+    n_speeds: int = 16,
     *,
     throw: bool = False,
 ) -> CriticalPoint:
@@ -183,7 +199,7 @@ def critical_point(
     upper_growing = jnp.any(at_lo.upper & at_lo.growing)
     real_growing = jnp.any(at_lo.real & (at_lo.eigenvalues.real > 0) & at_lo.growing)
 
-    flut, f_status, uncertainty = _flutter(frozen, grid, finite, upper_growing, lo)
+    flut, f_status, uncertainty, measured = _flutter(frozen, grid, finite, upper_growing, lo)
     found = f_status == Status.FOUND
     speed = jnp.where(found, flut.speed, jnp.nan)
     lam = jnp.where(found, flut.eigenvalue, jnp.nan)
@@ -195,7 +211,7 @@ def critical_point(
     Ud, d_status, div_converged = _divergence(frozen, grid_after, finite, real_growing)
     if throw:
         U = error_if(U, f_status)
-    solves = 2 * (n_speeds + flut.probes) + 3 * (flut.probes > 0) + 2 * div_converged
+    solves = n_speeds + flut.probes + 3 * measured + div_converged
     return CriticalPoint(
         flutter_speed=U,
         flutter_frequency=omega,

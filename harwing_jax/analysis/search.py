@@ -133,9 +133,10 @@ def _newton_step(
     rate: Complex[Array, ""],
     res: Float[Array, ""],
     hump: Bool[Array, ""],
-) -> tuple[_Bracket, Bool[Array, ""]]:
+) -> tuple[_Bracket, Bool[Array, ""], Bool[Array, ""]]:
     """The bracket shrunk by the probe at s.u (lam, rate, res: the branch there), the next
-    speed a Newton step kept inside it, and whether that ends the refinement."""
+    speed a Newton step kept inside it, whether that ends the refinement, and whether it
+    ends on a converged Newton step (a zero, not a jump)."""
     f, fp = lam.real, rate.real
     to_b = hump | (f >= 0)
     a = jnp.where(to_b, s.a, s.u)
@@ -143,7 +144,13 @@ def _newton_step(
     newton = s.u - f / fp
     inside = jnp.isfinite(newton) & (newton >= a) & (newton <= b)
     step = jnp.abs(newton - s.u)
-    small = step <= REFINE_TOL * s.u
+    # Newton converges quadratically near a simple zero: where the last two steps show it
+    # (this one at most a tenth of the last, and both small), the step after this would be
+    # about step^3 / last^2, and once that is below the tolerance this step is taken
+    # without probing its end (a probe saved, the answer unchanged to REFINE_TOL).
+    contracting = (s.steps >= 1) & (step <= 0.1 * s.step) & (s.step <= 1e-3 * s.u)
+    predicted = step * (step / jnp.where(s.step > 0, s.step, 1.0)) ** 2
+    small = (step <= REFINE_TOL * s.u) | (contracting & (predicted <= REFINE_TOL * s.u))
     # Outside the bracket, regula falsi on it (kept off its ends), else bisection.
     fa = jnp.where(to_b, s.la.real, f)
     fb = jnp.where(to_b, f, s.lb.real)
@@ -170,7 +177,7 @@ def _newton_step(
         dlb=jnp.where(to_b, rate, s.dlb),
         u=u_new,
     )
-    return refined, crossed
+    return refined, crossed, (~hump) & small & inside
 
 
 def _refine_body(system, cands: Candidates, select, max_probes: int, state: _RefineState):
@@ -191,7 +198,7 @@ def _refine_body(system, cands: Candidates, select, max_probes: int, state: _Ref
     c_next = _first_from(cands, s.c + 1)
     no_next = c_next >= cands.kind.shape[0]
     # Refinement: shrink the bracket, then a Newton step kept inside it.
-    refined, crossed = _newton_step(s, lam, rate, res, hump)
+    refined, crossed, converged = _newton_step(s, lam, rate, res, hump)
     nxt = _load(cands, c_next)
     bracket = jax.tree.map(lambda x, y: jnp.where(moved, x, y), nxt, refined)
     exhausted = moved & no_next
@@ -200,7 +207,10 @@ def _refine_body(system, cands: Candidates, select, max_probes: int, state: _Ref
         bracket=bracket,
         done=crossed | exhausted | (n >= max_probes),
         crossed=crossed,
-        genuine=crossed & (jnp.abs(f) <= RESOLUTION_FACTOR * res) & jnp.any(mask),
+        # A zero rather than a jump: the real part is within its resolution of zero, or
+        # Newton's last step inside the bracket was below the tolerance (so |f| is below
+        # REFINE_TOL u |f'|, however sharp the eigen-solver).
+        genuine=crossed & ((jnp.abs(f) <= RESOLUTION_FACTOR * res) | converged) & jnp.any(mask),
         exhausted=exhausted,
         # Where a crossing is found the last Newton step is below 1e-12 relative: take
         # it, and move the eigenvalue along with it to first order.

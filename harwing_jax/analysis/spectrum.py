@@ -1,13 +1,22 @@
 """The spectrum of a linear system of the airspeed at one speed, with the two things a search
 needs besides the eigenvalues: how fast each moves with the speed, and how well it is known.
 
-A *probe* solves two eigenproblems: As(U) and the transpose of As(U + h), h = 1e-8 U. The
-difference of each eigenvalue between the two is h dlambda/dU plus the eigen-solver's error,
-which LAPACK makes independently in the two (a transposed matrix is reduced differently).
-So one extra eigen-solve gives both the derivative (to about 1e-6, enough to place grid
-intervals and take Newton steps) and a per-eigenvalue *resolution*: a real part smaller
-than a few resolutions cannot be told from zero, whatever its size relative to other modes.
-No eigenvectors are formed, so a batch of probes allocates no n x n complex buffers.
+A *probe* is one eigen-solve of As(U) with left and right eigenvectors (LAPACK ``geev``):
+
+- the speed derivative of each eigenvalue is first-order perturbation theory,
+  dlambda/dU = y^H As'(U) x / y^H x, with As'(U) from one JVP of the state matrix: exact to
+  the eigen-solver's accuracy, where a difference quotient of two solves carries their
+  errors divided by the step;
+- its *resolution* bounds the eigen-solver's own error in it: the computed pair is exact
+  for a nearby matrix As + E (backward stability), so the residual r = As x - lambda x is
+  -E x and the first-order error -y^H E x / y^H x of lambda is at most
+  |r| |y| / |y^H x|; plus the rounding of that residual (n eps |y|^T |As| |x| / |y^H x|, which is
+  invariant under the diagonal scalings balancing applies) and a few ulps of |lambda|. Each
+  eigenvalue gets its own, so a very stiff mode elsewhere does not blur a soft one, and a
+  real part smaller than a few resolutions cannot be told from zero.
+
+Where a decision rests on the resolution alone (a crossing placed to eight digits or not),
+:func:`noise` measures the eigen-solver's actual error with three more solves.
 """
 
 from __future__ import annotations
@@ -21,7 +30,6 @@ from .criteria import RESOLUTION_FACTOR, UNSTABLE_TOL, is_oscillatory
 
 __all__ = ["Probe", "nearest", "noise", "probe", "probes"]
 
-_REL_STEP = 1e-8
 _EPS = float(jnp.finfo(jnp.float64).eps)
 
 
@@ -67,22 +75,25 @@ def nearest(values: Complex[Array, " n"], targets: Complex[Array, " m"]) -> Arra
 
 def probe(system: PyTree, speed: Float[Array, ""]) -> Probe:
     """Eigenvalues of ``system.state_matrix(speed)`` with rates and resolutions."""
-    h = _REL_STEP * speed
-    # Two unbatched LAPACK calls, not one on a stack of both: jaxlib spreads a batched call
-    # over XLA's CPU thread pool and waits for it there, which deadlocks once every thread
-    # of that pool is such a waiting call (members sharded over as many CPU devices as
-    # cores, measured on 2 cores; see harwing_jax/__init__.py).
-    e = jnp.linalg.eigvals(system.state_matrix(speed))
-    # The second call after the first (the barrier joins them): under vmap both are
-    # batched, and two batched calls in flight at once deadlock the pool the same way.
-    e, later = jax.lax.optimization_barrier((e, system.state_matrix(speed + h)))
-    shifted = jnp.linalg.eigvals(later.T)
-    d = shifted[nearest(shifted, e)] - e
+    # Nothing downstream differentiates a probe: the crossing's derivative is implicit.
+    A, dA = jax.lax.stop_gradient(jax.jvp(system.state_matrix, (speed,), (jnp.ones_like(speed),)))
+    e, left, right = jax.lax.linalg.eig(A)
+    # y_j^H x_j per column: LAPACK's left vectors satisfy y^H A = lambda y^H.
+    overlap = jnp.sum(jnp.conj(left) * right, axis=0)
+    rates = jnp.sum(jnp.conj(left) * (dA @ right), axis=0) / overlap
+    # The computed pair is exact for a nearby As + E (backward stability), so the residual
+    # r = As x - lambda x is -E x, and lambda's first-order error -y^H E x / y^H x is at
+    # most |r| |y| / |y^H x|: a bound on this solve's error, not a chance projection of it.
+    residual = A @ right - right * e[None, :]
+    norms = jnp.linalg.norm(left, axis=0) * jnp.linalg.norm(residual, axis=0)
+    error = norms / jnp.abs(overlap)
+    # Forming that residual rounds too: an ulp of every entry of As, through the pair.
+    size = jnp.sum(jnp.abs(left) * (jnp.abs(A) @ jnp.abs(right)), axis=0) / jnp.abs(overlap)
     return Probe(
         speed=speed,
         eigenvalues=e,
-        rates=d / h,
-        resolution=jnp.abs(d) + 4.0 * _EPS * jnp.abs(e),
+        rates=rates,
+        resolution=error + A.shape[0] * _EPS * size + 4.0 * _EPS * jnp.abs(e),
     )
 
 

@@ -40,7 +40,7 @@ class SearchRange(eqx.Module):
     """m/s, > 0."""
     speed_max: Float[ArrayLike, ""]
     """m/s, > speed_min."""
-    n_speeds: int = eqx.field(static=True, default=20)
+    n_speeds: int = eqx.field(static=True, default=16)
     """Probes of the geometric grid (a setting: a new value compiles a new program)."""
 
 

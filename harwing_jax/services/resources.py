@@ -52,9 +52,10 @@ def grid_size(n_speeds: int, speed_min: float, speed_max: float) -> int:
 
 
 def _per_solve(n_states: int) -> int:
-    # Two n x n real matrices in, LAPACK's Hessenberg workspace, the n x n complex distance
-    # matrix that matches eigenvalues between solves, and room for XLA's copies.
-    return 8 * n_states**2 * 12
+    # As and its speed derivative, LAPACK's workspace, the left and right eigenvectors, the
+    # residual and the derivative's product with them (n x n complex each), and room for
+    # XLA's copies.
+    return 8 * n_states**2 * 20
 
 
 def check_memory(
