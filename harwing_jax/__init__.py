@@ -22,13 +22,11 @@ if "xla_cpu_multi_thread_eigen" not in _os.environ.get("XLA_FLAGS", ""):
 from . import analysis as analysis
 from . import config as config
 from . import control as control
-from . import design as design
 from . import devices as devices
 from . import model as model
 from . import params as params
 from . import presets as presets
 from . import programs as programs
-from . import services as services
 from . import status as status
 from .analysis import CriticalPoint as CriticalPoint
 from .analysis import Sweep as Sweep
@@ -55,11 +53,29 @@ from .services.api import flutter as flutter
 from .services.api import flutter_point as flutter_point
 from .services.api import flutter_speed_gradient as flutter_speed_gradient
 from .services.api import system as system
-from .services.calibration import calibrate as calibrate
-from .services.describing import describing_boundary as describing_boundary
-from .services.design import optimize as optimize
-from .services.stability_map import stability_map as stability_map
-from .services.sweep import sweep as sweep
 from .status import Status as Status
 
 __version__ = "0.2.0"
+
+# The rest is imported on first use (PEP 562): the flutter path should not pay for the
+# time domain (diffrax), the optimisers (optax, optimistix) or the plots.
+_LAZY = {
+    "design": ("harwing_jax.design", None),
+    "services": ("harwing_jax.services", None),
+    "simulate": ("harwing_jax.simulate", None),
+    "calibrate": ("harwing_jax.services.calibration", "calibrate"),
+    "describing_boundary": ("harwing_jax.services.describing", "describing_boundary"),
+    "optimize": ("harwing_jax.services.design", "optimize"),
+    "stability_map": ("harwing_jax.services.stability_map", "stability_map"),
+    "sweep": ("harwing_jax.services.sweep", "sweep"),
+}
+
+
+def __getattr__(name: str):
+    from .lazy import load
+
+    return load(globals(), _LAZY, name)
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])

@@ -315,6 +315,7 @@ ROOMS = {
     "rules": 0,
     "budget": 0,
     "status": 0,
+    "lazy": 0,
     "params": 0.1,
     "presets": 0.2,
     # the configuration as a user writes it (TOML, --set, validation)

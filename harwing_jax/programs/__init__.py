@@ -14,15 +14,33 @@ from .flutter import as_arrays as as_arrays
 from .flutter import flutter_loop as flutter_loop
 from .flutter import flutter_point as flutter_point
 from .flutter import flutter_value_and_grad as flutter_value_and_grad
-from .runs import RunOptions as RunOptions
-from .runs import closed_loop_run as closed_loop_run
-from .runs import growth_rates as growth_rates
-from .runs import initial_state as initial_state
-from .runs import initial_states as initial_states
-from .runs import run_loop as run_loop
-from .runs import structural_energy as structural_energy
-from .runs import uncontrolled_plant as uncontrolled_plant
 from .sweep import complete_sweep as complete_sweep
 from .sweep import eigenvalues_chunked as eigenvalues_chunked
 from .sweep import silent_poles as silent_poles
 from .sweep import tracked_sweep as tracked_sweep
+
+# The time-domain programs need diffrax: imported on first use (PEP 562), so that the
+# flutter path does not load it.
+_LAZY = {
+    name: ("harwing_jax.programs.runs", name)
+    for name in (
+        "RunOptions",
+        "closed_loop_run",
+        "growth_rates",
+        "initial_state",
+        "initial_states",
+        "run_loop",
+        "structural_energy",
+        "uncontrolled_plant",
+    )
+}
+
+
+def __getattr__(name: str):
+    from ..lazy import load
+
+    return load(globals(), _LAZY, name)
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])

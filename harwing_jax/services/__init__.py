@@ -1,14 +1,33 @@
 """Services: a run as a user describes it (a :class:`~harwing_jax.params.Config`), checked
 once and handed to the pure programs of :mod:`harwing_jax.programs`; reports in plain
-numbers."""
+numbers.
 
-from . import api as api
-from . import batch as batch
-from . import calibration as calibration
-from . import describing as describing
-from . import initial_condition as initial_condition
-from . import prepare as prepare
-from . import runner as runner
-from . import stability_map as stability_map
-from . import sweep as sweep
-from . import timedomain as timedomain
+Each service is imported on first use (PEP 562), so that a flutter call does not load the
+time domain or the optimisers."""
+
+_LAZY = {
+    name: (f"harwing_jax.services.{name}", None)
+    for name in (
+        "api",
+        "batch",
+        "calibration",
+        "describing",
+        "design",
+        "initial_condition",
+        "prepare",
+        "runner",
+        "stability_map",
+        "sweep",
+        "timedomain",
+    )
+}
+
+
+def __getattr__(name: str):
+    from ..lazy import load
+
+    return load(globals(), _LAZY, name)
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])

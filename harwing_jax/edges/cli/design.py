@@ -7,9 +7,33 @@ from .common import Once, add_common, add_parallel, load, progress, write
 __all__ = ["COMMANDS", "add_parsers"]
 
 
-def add_parsers(sub) -> None:
-    from ...design.registry import OBJECTIVES
+class _Objectives:
+    """The registered objectives' names, read on first use: building the parser for every
+    command must not import the design layer (and with it optax and diffrax)."""
 
+    def _names(self):
+        from ...design.registry import OBJECTIVE_NAMES
+
+        return OBJECTIVE_NAMES
+
+    def __contains__(self, name):
+        return name in self._names()
+
+    def __iter__(self):
+        return iter(self._names())
+
+
+class _ObjectiveHelp(str):
+    """The --objective help, written from the registry when argparse formats it."""
+
+    def __mod__(self, params):
+        from ...design.registry import OBJECTIVES
+
+        described = "; ".join(f"{o.name}: {o.description}" for o in OBJECTIVES)
+        return described + " (default flutter-speed)"
+
+
+def add_parsers(sub) -> None:
     p = sub.add_parser(
         "optimize",
         help="optimise the damper design (positions, sizes, lever arm) by exact gradients",
@@ -26,9 +50,9 @@ def add_parsers(sub) -> None:
         "--objective",
         default=None,
         action=Once,
-        choices=[o.name for o in OBJECTIVES],
-        help="; ".join(f"{o.name}: {o.description}" for o in OBJECTIVES)
-        + " (default flutter-speed)",
+        choices=_Objectives(),
+        metavar="OBJECTIVE",  # a metavar of the choices would read them now
+        help=_ObjectiveHelp("the objective (see the registry)"),
     )
     p.add_argument(
         "--variables",
