@@ -8,9 +8,9 @@ states, the same crossing eigenvalues as the paper's 2 (n_dof + n_strips); see
 of the largest oscillatory real part, then ``scipy.optimize.brentq`` to 1e-12. Rows ending in
 ``_strip_form`` run the same baseline on the paper's strip-lag matrices instead, so that the
 gain of the realization shows apart from the rest. Every pair is checked to agree before its
-ratio (baseline time / this code's time, medians) is reported; a baseline's checked run is
-one of its timed runs, and this code's checked call is its warm-up. Matrix export is never
-charged to the baseline.
+ratio is reported. Every row is timed in pairs, baseline then this code, and reports the
+median of the pairs' ratios beside the ratio of the least times; the machine's load average
+is printed before and after. Matrix export is never charged to the baseline.
 
 The ``optimize`` rows (:mod:`harwing_jax.edges.benchmark_optimize`) time the damper design
 optimisation against SciPy's SLSQP, with finite differences (``optimize``) and driven by this
@@ -35,22 +35,35 @@ import tempfile
 import time
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .. import presets, programs
+from ..analysis import critical_point
 from ..config import flat_float_keys, get_value, validate
 from ..control import build_loop, scheme_named
 from ..model import compact_lag
 from ..services import api
 from ..services.batch import vary, with_value
+from ..services.resources import grid_size
 from ..services.sweep import sweep
 from . import baseline_numpy, benchmark_optimize
 from .benchmark_scale import members_row, sharded_grid_row
-from .benchmark_time import batched_time, closed_loop_run, load_average, median_time, timed
+from .benchmark_time import (
+    Paired,
+    batched_time,
+    closed_loop_run,
+    load_average,
+    median_time,
+    paired,
+)
 
 __all__ = ["run"]
 
 OLD_EIGEN_SOLVES = 261
+ISSUE_24_EIGEN_SOLVES = 49
+"""Before issue 24: two eigvals per probe, 20 grid probes, the noise estimate always."""
 
 _build_loop = eqx.filter_jit(build_loop)
 """Eigen-solves per flutter speed before the search of issue 6: a 200-point grid, 60
@@ -58,6 +71,8 @@ bisections, one solve at the end."""
 
 BASELINES = {
     "flutter_speed": "grid + brentq on the 4 n_dof-state modal matrices this code solves",
+    "flutter_program": "grid + brentq on the modal matrices, against this code's compiled "
+    "search given the same matrices (no configuration layer)",
     "flutter_speed_strip_form": "grid + brentq on the paper's 2 (n_dof + n_strips)-state matrices",
     "gradient": "central differences: the base grid once, then per step only brentq on the "
     "base bracket widened 5 % each side (modal matrices)",
@@ -72,6 +87,8 @@ BASELINES = {
     "passive) on one CPU device",
     "closed_loop": "solve_ivp RK45 per sample period, NumPy right-hand side, LQG fixed beforehand",
     "batched_time": "this code's own single-speed program called once per speed",
+    "cold_start": "a NumPy script (grid + brentq on saved matrices) launched as a process, "
+    "against a second `harwing flutter --json` (warm cache)",
     **benchmark_optimize.BASELINES,
 }
 
@@ -94,10 +111,40 @@ def _flutter_speed(cfg, repeats, lag=None):
     P = _matrices(cfg, lag)
     lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
     ours = api.flutter(cfg).flutter_speed_m_s
-    theirs, t_base = timed(lambda: baseline_numpy.flutter_speed(P, lo, hi), repeats)
-    _agree("flutter speeds", ours, theirs, 1e-9)
-    t_ours = median_time(lambda: api.flutter(cfg), repeats, warm_up=False)
-    return (t_base, t_ours), P.shape[-1]
+    _agree("flutter speeds", ours, baseline_numpy.flutter_speed(P, lo, hi), 1e-9)
+    times = paired(
+        lambda: baseline_numpy.flutter_speed(P, lo, hi), lambda: api.flutter(cfg), repeats
+    )
+    return times, P.shape[-1]
+
+
+class _Polynomial(eqx.Module):
+    """A0 + U A1 + U^2 A2: the exported matrices as a system, for the program row."""
+
+    polynomial: jax.Array
+
+    def state_matrix(self, U):
+        A0, A1, A2 = self.polynomial
+        return A0 + U * A1 + U * U * A2
+
+
+def _flutter_program(cfg, repeats):
+    """The compiled search alone, matrices in, against the baseline on the same matrices:
+    what the search costs without the configuration layer around it."""
+    P = _matrices(cfg)
+    lo, hi = cfg.flutter.speed_min, cfg.flutter.speed_max
+    n = grid_size(cfg.flutter.n_speeds, lo, hi)
+    program = jax.jit(lambda P: critical_point(_Polynomial(P), lo, hi, n))
+    Pj = jnp.asarray(P)
+    point = jax.device_get(program(Pj))
+    reference = api.flutter(cfg).flutter_speed_m_s
+    _agree("program flutter speeds", float(point.flutter_speed), reference, 1e-12)
+    times = paired(
+        lambda: baseline_numpy.flutter_speed(P, lo, hi),
+        lambda: program(Pj).flutter_speed.block_until_ready(),
+        repeats,
+    )
+    return times, P.shape[-1]
 
 
 def _gradient(cfg, repeats):
@@ -128,19 +175,17 @@ def _gradient(cfg, repeats):
             for k, ((sp, p), (sm, m)) in shifted.items()
         }
 
-    fd, t_base = timed(central, repeats)
+    fd = central()
     _, grad = api.flutter_speed_gradient(cfg)
     scale = max(abs(v) for v in fd.values())
     for k in keys:
         ours = float(np.asarray(get_value(grad, k)))
         if not abs(ours - fd[k]) <= 1e-4 * abs(fd[k]) + 1e-6 * scale:
             raise FloatingPointError(f"benchmark: gradient {k} disagrees: {ours} vs {fd[k]}")
-    t_ours = median_time(
-        lambda: api.flutter_speed_gradient(cfg)[1].wing.mass.block_until_ready(),
-        repeats,
-        warm_up=False,
+    times = paired(
+        central, lambda: api.flutter_speed_gradient(cfg)[1].wing.mass.block_until_ready(), repeats
     )
-    return (t_base, t_ours), base.shape[-1]
+    return times, base.shape[-1]
 
 
 def _eigen_sweep(cfg, repeats, lag=None):
@@ -148,15 +193,15 @@ def _eigen_sweep(cfg, repeats, lag=None):
     A0, A1, A2 = _matrices(cfg, lag)
     n = A0.shape[0]
     stack = np.stack([A0 + U * A1 + U * U * A2 for U in speeds])
-    ref, t_base = timed(lambda: np.linalg.eigvals(stack), repeats)
+    ref = np.linalg.eigvals(stack)
     # This code's sweep: the tracked eigenvalues of the modal matrices, then the lag poles
     # that realization leaves out (exact, -U p_k / b), which the strip form solves for.
     got = np.asarray(sweep(cfg, speeds).eigenvalues)
     got = got if got.shape[1] == n else got[:, :n]
     if not np.allclose(np.sort(got, axis=1), np.sort(ref, axis=1), rtol=1e-7, atol=1e-9):
         raise FloatingPointError("benchmark: sweep eigenvalues disagree with NumPy's")
-    t_ours = median_time(lambda: sweep(cfg, speeds), repeats, warm_up=False)
-    return (t_base, t_ours), n
+    times = paired(lambda: np.linalg.eigvals(stack), lambda: sweep(cfg, speeds), repeats)
+    return times, n
 
 
 def _batched(cfg, n_values, repeats):
@@ -167,14 +212,11 @@ def _batched(cfg, n_values, repeats):
     def loop():
         return [baseline_numpy.flutter_speed(P, lo, hi) for P in mats]
 
-    ref, t_base = timed(loop)
     got = vary(cfg, "air.density", values).flutter_speed_m_s
-    for a, b in zip(got, ref, strict=True):
+    for a, b in zip(got, loop(), strict=True):
         _agree("batched flutter speeds", a, b, 1e-9)
-    t_ours = median_time(
-        lambda: vary(cfg, "air.density", values), max(1, repeats // 5), warm_up=False
-    )
-    return (t_base, t_ours), mats[0].shape[-1]
+    times = paired(loop, lambda: vary(cfg, "air.density", values), max(2, repeats // 5))
+    return times, mats[0].shape[-1]
 
 
 def _large(cfg, n_strips, repeats, lag=None):
@@ -205,10 +247,10 @@ def _wall(cmd, env) -> tuple[float, str]:
 
 
 def _cold_start(repeats):
-    """Whole-process wall times: ``harwing flutter --json`` with an empty cache, then with
-    the cache it left, against :mod:`harwing_jax.edges.baseline_numpy` run as a script on the
-    exported matrices (the same modal ones). Each run's printed flutter speed is checked
-    against the baseline's first before its time counts; no extra launches."""
+    """Whole-process wall times: ``harwing flutter --json`` with an empty cache, then (in
+    pairs) with the cache it left, against :mod:`harwing_jax.edges.baseline_numpy` run as a
+    script on the exported matrices (the same modal ones). Each run's printed flutter
+    speed is checked against the baseline's first before its time counts."""
     cfg = presets.hu_zhou_2007()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
@@ -232,13 +274,13 @@ def _cold_start(repeats):
                 _agree("cold-start flutter speeds", result["flutter_speed_m_s"], check, 1e-9)
             return t, result["flutter_speed_m_s"]
 
-        numpy_first, theirs = launch(base_cmd, None)
+        _, theirs = launch(base_cmd, None)
         cold, _ = launch(cmd, theirs)
-        cached = statistics.median(launch(cmd, theirs)[0] for _ in range(repeats))
-        numpy_s = statistics.median(
-            [numpy_first] + [launch(base_cmd, theirs)[0] for _ in range(repeats - 1)]
-        )
-    return cold, cached, numpy_s
+        launches = Paired([], [])
+        for _ in range(repeats):  # in turn, as every other row
+            launches.baseline.append(launch(base_cmd, theirs)[0])
+            launches.ours.append(launch(cmd, theirs)[0])
+    return cold, launches
 
 
 def _vary_memory(n_values: int) -> float:
@@ -263,19 +305,25 @@ def _vary_memory(n_values: int) -> float:
 
 
 def run(quick: bool = False, progress=lambda msg: None) -> dict:
-    """Every benchmark; ``quick`` uses fewer repeats, 100 batched values and 160 strips."""
+    """Every benchmark; ``quick`` uses fewer repeats, 100 batched values and 160 strips.
+
+    Every row is timed in pairs (baseline, this code, baseline, ...; :func:`paired`) and
+    reports the median of the pairs' ratios and the ratio of the least times, so that a
+    change of load during the run shows in the spread rather than in the verdict."""
     repeats = 5 if quick else 15
     cfg = presets.hu_zhou_2007()
-    times: dict[str, dict[str, float]] = {}
+    pairs: dict[str, dict] = {}
     states: dict[str, int] = {}
+    load_before = load_average()
 
     def row(name, result):
-        (base, ours), n = result
-        times[name] = {"baseline": base, "harwing": ours}
+        times, n = result
+        pairs[name] = times.summary()
         states[name] = n
 
     progress("flutter speed (modal matrices, then the paper's strip form)")
     row("flutter_speed", _flutter_speed(cfg, repeats))
+    row("flutter_program", _flutter_program(cfg, 4 * repeats))
     row("flutter_speed_strip_form", _flutter_speed(cfg, repeats, "strips"))
     progress("gradient against central differences on the base bracket")
     row("gradient", _gradient(cfg, repeats))
@@ -288,43 +336,41 @@ def run(quick: bool = False, progress=lambda msg: None) -> dict:
     n_members = 64 if quick else 256
     progress(f"{n_members} random designs: vmapped, mapped, and a loop of calls")
     members = members_row(n_members)
-    times["batched_members"] = {"baseline": members["loop_s"], "harwing": members["vmap_s"]}
+    pairs["batched_members"] = members["paired"]
     n_grid = 256 if quick else 1024
     progress(f"a design grid of {n_grid} members on 4 CPU devices against one")
     grid = sharded_grid_row(n_grid)
-    times["sharded_grid"] = {"baseline": grid["devices_1_s"], "harwing": grid["devices_4_s"]}
+    pairs["sharded_grid"] = grid["paired"]
     n_strips = 160 if quick else 320
     progress(f"large model ({n_strips} strips)")
-    row("large_model", _large(cfg, n_strips, max(1, repeats // 5)))
-    row("large_model_strip_form", _large(cfg, n_strips, 1, "strips"))
+    row("large_model", _large(cfg, n_strips, max(2, repeats // 5)))
+    row("large_model_strip_form", _large(cfg, n_strips, 2, "strips"))
     progress(f"memory of --vary over {n_values} values")
     vary_gib = _vary_memory(n_values)
     progress("closed loop: an 8 s clipped-optimal run against solve_ivp")
-    times["closed_loop"] = dict(zip(("baseline", "harwing"), closed_loop_run(8.0)))
+    pairs["closed_loop"] = closed_loop_run(8.0).summary()
     n_time = 16 if quick else 64
     progress(f"{n_time} speeds: one vmapped call against {n_time} calls")
-    times["batched_time"] = dict(zip(("baseline", "harwing"), batched_time(n_time, 2.0)))
+    pairs["batched_time"] = batched_time(n_time, 2.0).summary()
     optimize = benchmark_optimize.optimize_row(quick, progress)
-    pairs = optimize["times"]
-    for name, pair in pairs.items():
-        times[name] = {"baseline": min(pair.baseline), "harwing": min(pair.ours)}
+    pairs.update({k: p.summary() for k, p in optimize["times"].items()})
     progress("cold start")
-    cold, cached, numpy_s = _cold_start(3 if quick else 5)
-    ratios = {k: v["baseline"] / v["harwing"] for k, v in times.items()}
-    ratios.update({k: p.ratio_median for k, p in pairs.items()})
+    cold, launches = _cold_start(3 if quick else 5)
+    pairs["cold_start"] = launches.summary()
     return {
-        "ratios": ratios,
-        "times_s": times,
-        "paired": {k: p.summary() for k, p in pairs.items()},
-        "load_average": load_average(),
-        "baselines": {k: BASELINES[k] for k in times},
+        "ratios": {k: p["ratio_median"] for k, p in pairs.items()},
+        "ratios_of_least_times": {k: p["ratio_min"] for k, p in pairs.items()},
+        "paired": pairs,
+        "load_average": {"before": load_before, "after": load_average()},
+        "baselines": {k: BASELINES[k] for k in pairs},
         "baseline_states": states,
         "cold_start_s": cold,
-        "cold_start_cached_s": cached,
-        "numpy_script_s": numpy_s,
-        "cold_start_cached_over_numpy": cached / numpy_s,
+        "cold_start_cached_s": statistics.median(launches.ours),
+        "numpy_script_s": statistics.median(launches.baseline),
+        "cold_start_cached_over_numpy": 1.0 / launches.ratio_median,
         "eigen_solves_per_flutter_speed": {
             "before": OLD_EIGEN_SOLVES,
+            "issue_24_before": ISSUE_24_EIGEN_SOLVES,
             "after": api.flutter(cfg).eigen_solves,
         },
         "batched_values": n_values,

@@ -22,7 +22,7 @@ import numpy as np
 from .. import presets, programs
 from ..services import batch
 from ..services.prepare import resolve_scheme, resolve_search
-from .benchmark_time import best_time
+from .benchmark_time import best_time, paired
 
 __all__ = ["GRID_AXES", "members_row", "sharded_grid_row"]
 
@@ -71,13 +71,13 @@ def members_row(n: int = 256, repeats: int = 3) -> dict:
     ):
         raise FloatingPointError("benchmark: vmapped members disagree with the loop")
     # The check above compiled the vmapped program and the single one.
+    times = paired(loop, lambda: jax.block_until_ready(vmapped(stacked)), repeats)
     return {
         "members": n,
-        "vmap_s": best_time(
-            lambda: jax.block_until_ready(vmapped(stacked)), repeats, warm_up=False
-        ),
+        "vmap_s": min(times.ours),
         "lax_map_s": best_time(lambda: jax.block_until_ready(mapped(stacked)), repeats),
-        "loop_s": best_time(loop, repeats, warm_up=False),
+        "loop_s": min(times.baseline),
+        "paired": times.summary(),
     }
 
 
@@ -89,15 +89,14 @@ def _grid_times(n: int, repeats: int) -> dict:
     side = int(round(n**0.5))
     axes = {k: np.linspace(lo, hi, side) for k, (lo, hi) in GRID_AXES.items()}
     cfg = presets.hu_zhou_2007()
-    out, speeds = {}, {}
+    out, speeds, calls = {}, {}, {}
     for devices in (1, 4):
         rep = batch.grid(cfg, axes, "passive", devices=devices)  # compiles; checked below
-        out[f"devices_{devices}_s"] = best_time(
-            lambda d=devices: batch.grid(cfg, axes, "passive", devices=d),
-            repeats,
-            warm_up=False,
-        )
+        calls[devices] = lambda d=devices: batch.grid(cfg, axes, "passive", devices=d)
         speeds[devices] = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
+    times = paired(calls[1], calls[4], repeats)
+    out["devices_1_s"], out["devices_4_s"] = min(times.baseline), min(times.ours)
+    out["paired"] = times.summary()
     a, b = speeds[1], speeds[4]
     same = np.array_equal(np.isnan(a), np.isnan(b)) and np.allclose(
         a[~np.isnan(a)], b[~np.isnan(b)], rtol=1e-12, atol=0.0

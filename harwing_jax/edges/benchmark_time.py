@@ -161,14 +161,14 @@ def _clipped_matrices(loop, speed: float) -> dict:
     return {k: np.asarray(v) for k, v in m.items()}
 
 
-def closed_loop_run(duration: float = 8.0) -> tuple[float, float]:
-    """(SciPy time, this code's time) of one clipped-optimal run at 15.5 m/s."""
+def closed_loop_run(duration: float = 8.0, repeats: int = 3) -> Paired:
+    """SciPy's and this code's times of one clipped-optimal run at 15.5 m/s, paired."""
     cfg, loop, x0 = _setup()
     sim = cfg.simulation
     speed = 15.5
     rest = (duration, sim.sample_rate, sim.rtol, sim.atol)
     m = _clipped_matrices(loop, speed)
-    ref, t_ref = timed(lambda: baseline_numpy.clipped_optimal_run(m, x0, *rest))
+    ref = baseline_numpy.clipped_optimal_run(m, x0, *rest)
 
     parameters = programs.as_arrays(cfg.parameters)
     options = RunOptions(duration, sim.sample_rate, Integrator(rtol=sim.rtol, atol=sim.atol))
@@ -183,12 +183,12 @@ def closed_loop_run(duration: float = 8.0) -> tuple[float, float]:
     err = np.abs(got - ref).max() / np.abs(ref).max()
     if not err < 1e-4:
         raise RuntimeError(f"benchmark closed_loop: runs disagree ({err:.2e} relative)")
-    return t_ref, median_time(ours, 3, warm_up=False)
+    return paired(lambda: baseline_numpy.clipped_optimal_run(m, x0, *rest), ours, repeats)
 
 
-def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
-    """(``n`` sequential calls, one vmapped call): growth rates of clipped-optimal runs at
-    ``n`` speeds."""
+def batched_time(n: int = 64, duration: float = 2.0, repeats: int = 2) -> Paired:
+    """``n`` sequential calls against one vmapped call, paired: growth rates of clipped-
+    optimal runs at ``n`` speeds."""
     cfg, loop, x0 = _setup()
     sim = cfg.simulation
     speeds = np.linspace(10.0, 16.0, n)
@@ -222,4 +222,4 @@ def batched_time(n: int = 64, duration: float = 2.0) -> tuple[float, float]:
         raise RuntimeError("benchmark batched_time: batched and sequential statuses differ")
     if not err < 1e-6:
         raise RuntimeError(f"benchmark batched_time: batched and sequential disagree ({err:.2e})")
-    return median_time(sequential, 1, warm_up=False), median_time(batched, 3, warm_up=False)
+    return paired(sequential, batched, repeats)
