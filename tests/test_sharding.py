@@ -89,7 +89,7 @@ def test_sharded_design_grid_equals_one_device(sharded):
     one, four = sharded["grid_1"], sharded["grid_4"]
     assert len(one["speed"]) == 15
     assert one["reason"] == four["reason"]
-    # One device vmaps the members, four map over theirs one at a time: the same numbers.
+    # One device maps over all the members, four over their shares: the same numbers.
     _close(four["speed"], one["speed"])
 
 

@@ -82,7 +82,7 @@ BASELINES = {
     "large_model": "grid + brentq on the modal matrices of the large model",
     "large_model_strip_form": "grid + brentq on the large model's strip-form matrices",
     "batched_members": "a Python loop over the jitted single-design program (value and "
-    "gradient), against one vmapped program, for random passive designs",
+    "gradient), against the batch program (lax.map on the CPU), for random passive designs",
     "sharded_grid": "the same design grid (dampers.positions[0] x dampers.viscous_size[1], "
     "passive) on one CPU device",
     "closed_loop": "solve_ivp RK45 per sample period, NumPy right-hand side, LQG fixed beforehand",

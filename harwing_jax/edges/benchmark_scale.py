@@ -71,11 +71,15 @@ def members_row(n: int = 256, repeats: int = 3) -> dict:
     ):
         raise FloatingPointError("benchmark: vmapped members disagree with the loop")
     # The check above compiled the vmapped program and the single one.
-    times = paired(loop, lambda: jax.block_until_ready(vmapped(stacked)), repeats)
+    # The batch services map on the CPU (services/batch.py): that program is the row's.
+    jax.block_until_ready(mapped(stacked))
+    times = paired(loop, lambda: jax.block_until_ready(mapped(stacked)), repeats)
     return {
         "members": n,
-        "vmap_s": min(times.ours),
-        "lax_map_s": best_time(lambda: jax.block_until_ready(mapped(stacked)), repeats),
+        "vmap_s": best_time(
+            lambda: jax.block_until_ready(vmapped(stacked)), repeats, warm_up=False
+        ),
+        "lax_map_s": min(times.ours),
         "loop_s": min(times.baseline),
         "paired": times.summary(),
     }

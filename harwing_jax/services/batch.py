@@ -154,12 +154,14 @@ def _run(first, stacked, n, scheme, search, gradient, progress, devices) -> Batc
         eigenvalues_only=True,
         count="configs",
     )
-    # On one device the members are vmapped (each eigen-solve one batched LAPACK call for
-    # all of them: 1.3 s for 256 random designs against 1.6-1.9 s mapped one after another
-    # and 1.7 s for a loop of calls, measured); split over several, each device maps over
-    # its own one at a time, because batched calls of two CPU devices at once deadlock the
-    # CPU thread pool (see harwing_jax/analysis/spectrum.py); GPUs vmap.
-    vmapped = devices * jax.process_count() == 1 or jax.default_backend() != "cpu"
+    # On the CPU the members are mapped, one at a time: since a probe is one eigen-solve
+    # with eigenvectors, vmapping them (each solve one batched LAPACK call for all) is
+    # slower, measured on 2 cores: 256 configurations 0.27 s mapped against 0.28 s
+    # vmapped, 64 random designs with gradients 0.136 s against 0.155 s (a loop of calls
+    # 0.149 s). Mapping also keeps batched LAPACK calls out of XLA's CPU thread pool,
+    # where two devices' calls at once deadlock (see harwing_jax/analysis/spectrum.py).
+    # GPUs vmap.
+    vmapped = jax.default_backend() != "cpu"
     shared = (scheme, search, gradient, vmapped)
     states = state_count(first, scheme, compact_lag(first.model))
     chunk = vmapped_chunk(states) if vmapped else None
