@@ -45,7 +45,21 @@ __all__ = [
     "Config",
     "mr_from_paper_units",
     "scale_stiffness",
+    "SPEED_LOWEST",
+    "SPEED_HIGHEST",
 ]
+
+SPEED_LOWEST = 1e-6
+"""The lowest speed (m/s) a flutter search may start at (``flutter.speed_min``)."""
+SPEED_HIGHEST = 1e6
+"""The highest speed (m/s) a flutter search may reach (``flutter.speed_max``).
+
+Both bounds lie far outside any wing this model describes (the presets search 0.01 to 250
+m/s; the aerodynamics are incompressible, so anything above ~100 m/s is already a numerical
+exercise) and far inside what float64 resolves: the search was checked to give the same
+flutter speed for every preset from 1e-20 up to 1e9 m/s, while at 1e-300 or 1e300 m/s the
+state matrix overflows (U^2, b/U). Within them a search spans at most 12 decades, so it
+needs at most 8 * 12 + 1 = 97 probes (:func:`harwing_jax.services.resources.grid_size`)."""
 
 _POSITIVE = Real(gt=0)
 _NON_NEGATIVE = Real(ge=0)

@@ -48,6 +48,9 @@ class Status(enum.IntEnum):
     NO_DESCENT = 12
     STALLED = 13
     NO_OBJECTIVE = 14
+    INVALID_INPUT = 15
+    """A program was given parameters or a search range outside its domain (the ranges the
+    configuration layer enforces); :func:`harwing_jax.programs.invalid_field` names it."""
 
     @property
     def message(self) -> str:
@@ -60,7 +63,13 @@ class Status(enum.IntEnum):
 
 
 _FAILURES = frozenset(
-    {Status.NON_FINITE, Status.NOT_CONVERGED, Status.SOLVER_FAILED, Status.DESIGN_FAILED}
+    {
+        Status.NON_FINITE,
+        Status.NOT_CONVERGED,
+        Status.SOLVER_FAILED,
+        Status.DESIGN_FAILED,
+        Status.INVALID_INPUT,
+    }
 )
 
 _MESSAGES = {
@@ -86,6 +95,8 @@ _MESSAGES = {
     Status.STALLED: "the best objective improved by less than ftol over the last patience steps",
     Status.NO_OBJECTIVE: "the start has no objective value (no flutter point in range, an "
     "unstable loop or a failed run)",
+    Status.INVALID_INPUT: "a parameter or the search range lies outside its allowed range "
+    "(harwing_jax.programs.invalid_field names which)",
 }
 
 _DIVERGENCE_NO_CROSSING = (

@@ -10,6 +10,7 @@ import pytest
 from harwing_jax import presets, programs
 from harwing_jax.control import scheme_named
 from harwing_jax.services import api, prepare
+from harwing_jax.status import Status
 
 from helpers import with_dampers, with_model
 
@@ -118,3 +119,89 @@ def test_initial_state_is_the_scaled_critical_eigenvector_numpy_finds():
         expected = np.real(v / (np.asarray(plant.tip_aileron) @ v[plant.q])) * aileron
         np.testing.assert_allclose(x0, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
         assert float(np.asarray(plant.tip_aileron) @ x0[plant.q]) == pytest.approx(aileron)
+
+
+# ---------------------------------------------------------------- the programs' domain
+
+_CASES = [
+    ("a damper at 100 m on a 4 m span", "dampers.positions", np.array([100.0, 3.5])),
+    ("a damper at -1 m", "dampers.positions", np.array([-1.0, 3.5])),
+    ("a damper at 1e300 m", "dampers.positions", np.array([1e300, 3.5])),
+    ("negative torsion stiffness", "wing.torsion_stiffness", -1.0),
+    ("zero torsion stiffness", "wing.torsion_stiffness", 0.0),
+    ("negative bending stiffness", "wing.bending_stiffness", -1.0),
+    ("negative air density", "air.density", -1.0),
+    ("a NaN mass", "wing.mass", np.nan),
+    ("a negative damper size", "dampers.viscous_size", np.array([-1.0, 6.0])),
+]
+
+
+def _set(parameters, key, value):
+    section, name = key.split(".")
+    return eqx.tree_at(
+        lambda p: getattr(getattr(p, section), name), parameters, np.asarray(value, float)
+    )
+
+
+@pytest.fixture(scope="module")
+def point_and_grad(design_case):
+    _, scheme, _ = design_case
+    point = jax.jit(lambda p, s: programs.flutter_point(p, scheme, s))
+    grad = jax.jit(lambda p, s: programs.flutter_value_and_grad(p, scheme, s, lambda q: q.dampers))
+    return point, grad
+
+
+@pytest.mark.parametrize(("case", "key", "value"), _CASES, ids=[c[0] for c in _CASES])
+def test_inputs_outside_the_domain_are_invalid_not_answers(
+    design_case, point_and_grad, case, key, value
+):
+    """Under jit, where no configuration layer checks them: a status that is a failure,
+    NaN speeds and gradient, and the host names the field (before: FOUND 15.21 m/s for a
+    damper at 100 m, FOUND 17.89 m/s for torsion stiffness -1, STABLE_IN_RANGE for
+    density -1)."""
+    cfg, _, search = design_case
+    point, grad = point_and_grad
+    parameters = _set(programs.as_arrays(cfg.parameters), key, value)
+    cp = jax.device_get(point(parameters, search))
+    assert int(cp.flutter_status) == Status.INVALID_INPUT, case
+    assert Status(int(cp.flutter_status)).is_failure
+    assert np.isnan(float(cp.flutter_speed))
+    assert programs.invalid_field(parameters, search, cp).startswith(key)
+    _, g = grad(parameters, search)
+    assert np.all(np.isnan(np.asarray(g.positions))), case
+
+
+def test_a_reversed_search_range_is_invalid(design_case, point_and_grad):
+    cfg, _, _ = design_case
+    point, _ = point_and_grad
+    parameters = programs.as_arrays(cfg.parameters)
+    reversed_range = programs.SearchRange(np.float64(40.0), np.float64(0.5))
+    cp = jax.device_get(point(parameters, reversed_range))
+    assert int(cp.flutter_status) == Status.INVALID_INPUT  # before: UNSTABLE_AT_MIN
+    assert programs.invalid_field(parameters, reversed_range, cp).startswith("search range")
+
+
+def test_the_domain_is_checked_per_member_under_vmap(design_case):
+    cfg, scheme, search = design_case
+    base = programs.as_arrays(cfg.parameters)
+    stacked = jax.tree.map(lambda x: np.repeat(np.asarray(x)[None], 3, axis=0), base)
+    ys = np.array([[1.5, 3.5], [100.0, 3.5], [2.0, 3.0]])
+    stacked = eqx.tree_at(lambda p: p.dampers.positions, stacked, ys)
+    out = jax.device_get(
+        jax.jit(jax.vmap(lambda p: programs.flutter_point(p, scheme, search)))(stacked)
+    )
+    assert [Status(int(s)) for s in out.flutter_status] == [
+        Status.FOUND,
+        Status.INVALID_INPUT,
+        Status.FOUND,
+    ]
+    one = jax.device_get(jax.jit(lambda p: programs.flutter_point(p, scheme, search))(base))
+    assert float(out.flutter_speed[0]) == pytest.approx(float(one.flutter_speed), rel=1e-12)
+    assert int(out.invalid_field[0]) == -1 and int(out.invalid_field[1]) >= 0
+
+
+def test_the_configuration_layer_keeps_its_own_message(design_case):
+    from harwing_jax.config import load_config
+
+    with pytest.raises(ValueError, match=r"^dampers.positions\[0\] = 100(\.0)? is invalid"):
+        load_config("hu-zhou-2007", sets=["dampers.positions=[100.0, 4.0]"])

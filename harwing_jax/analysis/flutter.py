@@ -97,6 +97,10 @@ class CriticalPoint(eqx.Module):
     divergence_speed: Float[Array, ""]
     """m/s; NaN unless ``divergence_status`` is FOUND. Not differentiated (zero gradient)."""
     divergence_status: Int[Array, ""]
+    invalid_field: Int[Array, ""]
+    """-1, or where a program was given inputs outside its domain, the index of the first
+    rule they break (:func:`harwing_jax.programs.invalid_field` names it); the search
+    itself knows no domain and sets -1."""
     eigen_solves: Int[Array, ""]
     """Eigenvalue problems solved by the whole search (one per probe, three more where the
     eigen-solver's error is measured; the divergence refinement takes determinants, LU
@@ -219,5 +223,6 @@ def critical_point(
         flutter_uncertainty=jnp.where(found, uncertainty, jnp.nan),
         divergence_speed=jax.lax.stop_gradient(Ud),
         divergence_status=d_status,
+        invalid_field=jnp.asarray(-1),
         eigen_solves=solves,
     )

@@ -13,7 +13,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from ..params import Config
+from ..params import SPEED_HIGHEST, SPEED_LOWEST, Config  # the speed bounds re-exported
 from ..rules import Real, require_x64
 from .schema import Key, keys
 
@@ -26,17 +26,6 @@ __all__ = [
     "validate",
 ]
 
-SPEED_LOWEST = 1e-6
-"""The lowest speed (m/s) a flutter search may start at (``flutter.speed_min``)."""
-SPEED_HIGHEST = 1e6
-"""The highest speed (m/s) a flutter search may reach (``flutter.speed_max``).
-
-Both bounds lie far outside any wing this model describes (the presets search 0.01 to 250
-m/s; the aerodynamics are incompressible, so anything above ~100 m/s is already a numerical
-exercise) and far inside what float64 resolves: the search was checked to give the same
-flutter speed for every preset from 1e-20 up to 1e9 m/s, while at 1e-300 or 1e300 m/s the
-state matrix overflows (U^2, b/U). Within them a search spans at most 12 decades, so it
-needs at most 8 * 12 + 1 = 97 probes (:func:`harwing_jax.services.resources.grid_size`)."""
 
 _SPEED = Real(ge=SPEED_LOWEST, le=SPEED_HIGHEST)
 

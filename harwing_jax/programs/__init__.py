@@ -14,6 +14,7 @@ from .flutter import as_arrays as as_arrays
 from .flutter import flutter_loop as flutter_loop
 from .flutter import flutter_point as flutter_point
 from .flutter import flutter_value_and_grad as flutter_value_and_grad
+from .flutter import invalid_field as invalid_field
 from .sweep import complete_sweep as complete_sweep
 from .sweep import eigenvalues_chunked as eigenvalues_chunked
 from .sweep import silent_poles as silent_poles

@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 from jaxtyping import ArrayLike, Float, PyTree
@@ -22,6 +23,8 @@ from ..analysis import CriticalPoint, critical_point
 from ..control import AbstractScheme, ClosedLoop, build_loop
 from ..model import compact_lag
 from ..params import Parameters
+from ..status import Status, error_if
+from .domain import field_names, first_violation
 
 __all__ = [
     "SearchRange",
@@ -30,6 +33,7 @@ __all__ = [
     "flutter_loop",
     "flutter_point",
     "flutter_value_and_grad",
+    "invalid_field",
 ]
 
 
@@ -68,15 +72,53 @@ def flutter_point(
     """Flutter and divergence of ``parameters`` closed by ``scheme`` in ``search``.
 
     ``flutter_speed`` is differentiable in every float leaf of ``parameters`` (the implicit
-    function theorem at the crossing; NaN with NaN gradient where none is found). With
-    ``throw`` a numerical failure raises at run time; without it the statuses say so."""
-    return critical_point(
-        flutter_loop(parameters, scheme),
-        search.speed_min,
-        search.speed_max,
-        search.n_speeds,
-        throw=throw,
+    function theorem at the crossing; NaN with NaN gradient where none is found). Inputs
+    outside the programs' domain (:mod:`.domain`) give ``INVALID_INPUT`` and NaN speeds,
+    per member under ``vmap``. With ``throw`` a numerical failure raises at run time;
+    without it the statuses say so."""
+    point = critical_point(
+        flutter_loop(parameters, scheme), search.speed_min, search.speed_max, search.n_speeds
     )
+    code = first_violation(parameters, search)
+    bad = code >= 0
+    invalid = jnp.asarray(Status.INVALID_INPUT)
+    nan = jnp.asarray(jnp.nan)
+    point = eqx.tree_at(
+        lambda p: (
+            p.flutter_speed,
+            p.flutter_frequency,
+            p.flutter_status,
+            p.flutter_uncertainty,
+            p.divergence_speed,
+            p.divergence_status,
+            p.invalid_field,
+        ),
+        point,
+        (
+            # times NaN, not replaced by it: the gradient is NaN too, as where nothing is found
+            point.flutter_speed * jnp.where(bad, nan, 1.0),
+            jnp.where(bad, nan, point.flutter_frequency),
+            jnp.where(bad, invalid, point.flutter_status),
+            jnp.where(bad, nan, point.flutter_uncertainty),
+            jnp.where(bad, nan, point.divergence_speed),
+            jnp.where(bad, invalid, point.divergence_status),
+            code,
+        ),
+    )
+    if throw:
+        point = eqx.tree_at(
+            lambda p: p.flutter_speed,
+            point,
+            error_if(point.flutter_speed, point.flutter_status),
+        )
+    return point
+
+
+def invalid_field(parameters: Parameters, search: SearchRange, point: CriticalPoint) -> str | None:
+    """On the host: the field whose rule ``point`` (from :func:`flutter_point` of these
+    inputs) found broken, or None. Works for one member's point (index a batch first)."""
+    code = int(np.asarray(point.invalid_field))
+    return None if code < 0 else field_names(parameters, search)[code]
 
 
 def flutter_value_and_grad(
