@@ -19,56 +19,59 @@ if "xla_cpu_multi_thread_eigen" not in _os.environ.get("XLA_FLAGS", ""):
         _os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false"
     ).strip()
 
-from . import analysis as analysis
-from . import config as config
-from . import control as control
-from . import devices as devices
-from . import model as model
-from . import params as params
-from . import presets as presets
-from . import programs as programs
-from . import status as status
-from .analysis import CriticalPoint as CriticalPoint
-from .analysis import Sweep as Sweep
-from .analysis import critical_point as critical_point
-from .analysis import eigen_sweep as eigen_sweep
-from .config import load_config as load_config
-from .config import to_toml as to_toml
-from .config import validate as validate
-from .control import AbstractController as AbstractController
-from .control import AbstractScheme as AbstractScheme
-from .control import ClosedLoop as ClosedLoop
-from .control import Passive as Passive
-from .control import Uncontrolled as Uncontrolled
-from .control import scheme_named as scheme_named
-from .devices import AbstractHingeDevice as AbstractHingeDevice
-from .devices import ViscousDamper as ViscousDamper
-from .model import Plant as Plant
-from .model import assemble as assemble
-from .params import Config as Config
-from .params import Parameters as Parameters
-from .presets import preset as preset
-from .services.api import FlutterReport as FlutterReport
-from .services.api import flutter as flutter
-from .services.api import flutter_point as flutter_point
-from .services.api import flutter_speed_gradient as flutter_speed_gradient
-from .services.api import system as system
-from .status import Status as Status
-
 __version__ = "0.2.0"
 
-# The rest is imported on first use (PEP 562): the flutter path should not pay for the
-# time domain (diffrax), the optimisers (optax, optimistix) or the plots.
-_LAZY = {
-    "design": ("harwing_jax.design", None),
-    "services": ("harwing_jax.services", None),
-    "simulate": ("harwing_jax.simulate", None),
-    "calibrate": ("harwing_jax.services.calibration", "calibrate"),
-    "describing_boundary": ("harwing_jax.services.describing", "describing_boundary"),
-    "optimize": ("harwing_jax.services.design", "optimize"),
-    "stability_map": ("harwing_jax.services.stability_map", "stability_map"),
-    "sweep": ("harwing_jax.services.sweep", "sweep"),
+# Every public name is imported on first use (PEP 562), JAX included: the ``harwing``
+# command checks the environment JAX reads at its import (JAX_NUM_CPU_DEVICES) before
+# anything imports JAX, and the flutter path should not pay for the time domain (diffrax),
+# the optimisers (optax, optimistix) or the plots.
+_MODULES = (
+    "analysis",
+    "config",
+    "control",
+    "design",
+    "devices",
+    "model",
+    "params",
+    "presets",
+    "programs",
+    "services",
+    "simulate",
+    "status",
+)
+_NAMES = {
+    "analysis": ("CriticalPoint", "Sweep", "critical_point", "eigen_sweep"),
+    "config": ("load_config", "to_toml", "validate"),
+    "control": (
+        "AbstractController",
+        "AbstractScheme",
+        "ClosedLoop",
+        "Passive",
+        "Uncontrolled",
+        "scheme_named",
+    ),
+    "devices": ("AbstractHingeDevice", "ViscousDamper"),
+    "model": ("Plant", "assemble"),
+    "params": ("Config", "Parameters"),
+    "presets": ("preset",),
+    "services.api": (
+        "FlutterReport",
+        "flutter",
+        "flutter_point",
+        "flutter_speed_gradient",
+        "system",
+    ),
+    "services.calibration": ("calibrate",),
+    "services.describing": ("describing_boundary",),
+    "services.design": ("optimize",),
+    "services.stability_map": ("stability_map",),
+    "services.sweep": ("sweep",),
+    "status": ("Status",),
 }
+_LAZY = {name: (f"harwing_jax.{name}", None) for name in _MODULES}
+_LAZY.update(
+    (name, (f"harwing_jax.{module}", name)) for module, names in _NAMES.items() for name in names
+)
 
 
 def __getattr__(name: str):

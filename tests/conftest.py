@@ -1,4 +1,5 @@
 import os
+import signal
 import tempfile
 
 import jax
@@ -25,3 +26,15 @@ def one_blas_thread():
         return
     with threadpool_limits(1, user_api="blas"):
         yield
+
+
+@pytest.fixture
+def sigint_raises():
+    """SIGINT raising KeyboardInterrupt while the test runs, whatever pytest inherited: a
+    background job of a non-interactive shell (`cmd &` in a script) starts it with
+    SIGINT ignored, and Python then installs no KeyboardInterrupt handler of its own."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:  # None: a handler not set from Python, which cannot be put back; the default
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)

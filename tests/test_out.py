@@ -222,7 +222,7 @@ def test_link_to_out_still_leads_to_it(tmp_path):
     assert entries(tmp_path) == {"out", "link"}
 
 
-def test_signal_during_the_swap_is_delivered_after_it(tmp_path, monkeypatch):
+def test_signal_during_the_swap_is_delivered_after_it(tmp_path, monkeypatch, sigint_raises):
     """SIGINT in the middle of the swap: held back until out is whole, then raised."""
     out = make_out(tmp_path, "previous")
     real_rename = os.rename
@@ -239,7 +239,7 @@ def test_signal_during_the_swap_is_delivered_after_it(tmp_path, monkeypatch):
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_swallowed_interrupt_calls_the_swap_off(tmp_path):
+def test_swallowed_interrupt_calls_the_swap_off(tmp_path, sigint_raises):
     """Ctrl-C whose KeyboardInterrupt was swallowed (as in a gc callback, where Python
     prints "Exception ignored" and runs on): out is not replaced, and it is raised again."""
     out = make_out(tmp_path, "previous")
@@ -261,6 +261,7 @@ def test_default_sigterm_cleans_up_then_ends_the_process(tmp_path):
     before = snapshot(out)
     script = (  # io.py alone (NumPy, no JAX): a quick process
         "import importlib.util, os, signal, sys, time\n"
+        "signal.signal(signal.SIGTERM, signal.SIG_DFL)\n"  # whatever this process inherited
         "spec = importlib.util.spec_from_file_location('hio', sys.argv[2])\n"
         "hio = importlib.util.module_from_spec(spec)\n"
         "spec.loader.exec_module(hio)\n"
@@ -499,3 +500,50 @@ def test_sigterm_inside_a_compiled_call_ends_the_command_promptly(tmp_path):
     assert "harwing damper-loop: terminated (SIGTERM)" in stderr
     assert waited < GRACE_S + 10, waited
     assert sorted(os.listdir(tmp_path)) == []  # no staging folder, no out
+
+
+_BUSY_COMMAND = r"""
+import pathlib, sys, time
+from harwing_jax.edges.cli import app, entry
+
+def busy(args):  # a command working in Python, --out half written
+    (pathlib.Path(args.out) / "partial.txt").write_text("x")
+    print("ready", file=sys.stderr, flush=True)
+    time.sleep(120)
+
+app.COMMANDS["damper-loop"] = busy
+sys.argv = ["harwing", "damper-loop", "--amplitude", "0.01", "--frequency", "2",
+            "--voltage", "1", "--out", sys.argv[1]]
+entry()
+"""
+
+# Sets SIGINT's disposition, then becomes the command: what a shell does to a job it starts.
+_WITH_SIGINT = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.{}); "
+    "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])"
+)
+
+
+@pytest.mark.parametrize("disposition", ["SIG_DFL", "SIG_IGN"])
+def test_sigint_stops_the_command_however_it_was_started(tmp_path, disposition):
+    """A background job of a non-interactive shell (`cmd &` in a script) inherits SIGINT
+    ignored (SIG_IGN): the CLI installs its own handler, so Ctrl-C still ends the command
+    with 130 and one line, and leaves no --out and no staging folder."""
+    out = tmp_path / "out"
+    wrapper = _WITH_SIGINT.format(disposition)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", wrapper, "-c", _BUSY_COMMAND, str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stderr.readline().strip() == "ready"
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, stderr
+    assert stderr.splitlines() == ["harwing damper-loop: interrupted"], stderr
+    assert stdout == ""
+    assert sorted(os.listdir(tmp_path)) == []

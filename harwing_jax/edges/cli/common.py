@@ -16,6 +16,7 @@ refused before any computation, since replacing it would delete files harwing di
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 
@@ -27,11 +28,13 @@ __all__ = [
     "EXIT_NUMERICAL",
     "EXPECTED_ERRORS",
     "FLAGS",
+    "MAX_CPU_DEVICES",
     "Once",
     "Parser",
     "add_common",
     "add_parallel",
     "add_range",
+    "check_environment",
     "design",
     "exit_code",
     "load",
@@ -141,7 +144,9 @@ def add_parallel(p: argparse.ArgumentParser, what: str) -> None:
         "--coordinator",
         metavar="HOST:PORT",
         help="several processes: process 0's address (or HARWING_COORDINATOR); with "
-        "--num-processes and --process-id, every process takes its share of the members",
+        "--num-processes and --process-id, every process takes its share of the members; "
+        "each waits at most HARWING_JOIN_TIMEOUT_S seconds (default 120) for the others to "
+        "join, then exits 2",
     )
     p.add_argument(
         "--num-processes", type=int, help="several processes: how many (HARWING_NUM_PROCESSES)"
@@ -149,6 +154,51 @@ def add_parallel(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--process-id", type=int, help="several processes: this one's, from 0 (HARWING_PROCESS_ID)"
     )
+
+
+MAX_CPU_DEVICES = 1024
+"""The most CPU devices the environment may ask JAX for. Each costs memory and start-up
+time when JAX starts its CPU backend, more than in proportion (measured against one
+device: 1024 devices 0.12 GB and 0.4 s more, 4096 devices 0.42 GB and 4.8 s more, 100000
+still starting after 170 s at 6.4 GB), and CPU devices share the same cores, so more
+devices than cores split a batch without speeding it up."""
+
+_DEVICE_COUNT_FLAG = re.compile(
+    r"(?:^|\s)--?xla_force_host_platform_device_count(?:=(\S*))?(?=\s|$)"
+)
+
+
+def _device_count(name: str, text: str) -> None:
+    if not (text.isdigit() and text.isascii() and 1 <= int(text) <= MAX_CPU_DEVICES):
+        raise ValueError(
+            f"{name} = {text[:40]!r} is invalid: must be an integer in [1, "
+            f"{MAX_CPU_DEVICES}] (CPU devices of this process), written in digits"
+        )
+
+
+def check_environment() -> None:
+    """ValueError naming the first variable of the environment the command reads whose
+    value is invalid, and its allowed values. Called before anything imports JAX, which
+    reads JAX_NUM_CPU_DEVICES at its import (a traceback for ``abc``) and XLA_FLAGS' device
+    count when its backend starts (a traceback for 0, a crash for 100000). The variables of
+    a run over several processes (HARWING_COORDINATOR, HARWING_NUM_PROCESSES,
+    HARWING_PROCESS_ID) are checked together where they are read
+    (:func:`...services.sharding.initialize`), and HARWING_CACHE_DIR may be any path: a
+    cache folder that cannot be made leaves caching off."""
+    from ...budget import memory_limit
+
+    env = os.environ
+    if "JAX_NUM_CPU_DEVICES" in env:  # empty too: JAX refuses ""
+        _device_count("JAX_NUM_CPU_DEVICES", env["JAX_NUM_CPU_DEVICES"])
+    for match in _DEVICE_COUNT_FLAG.finditer(env.get("XLA_FLAGS", "")):
+        _device_count("XLA_FLAGS: --xla_force_host_platform_device_count", match[1] or "")
+    no_cache = env.get("HARWING_NO_CACHE", "")
+    if no_cache not in ("", "0", "1"):
+        raise ValueError(
+            f"HARWING_NO_CACHE = {no_cache[:40]!r} is invalid: must be 1 (no compilation "
+            "cache) or 0 (the cache on, as when it is unset)"
+        )
+    memory_limit()  # HARWING_MEMORY_LIMIT_GB: its own message
 
 
 def add_range(p: argparse.ArgumentParser) -> None:

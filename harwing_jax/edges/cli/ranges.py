@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
-from ...config.validation import SPEED_HIGHEST, SPEED_LOWEST
-from ...rules import quoted, shorten
+# The speed bounds and the quoting rules are imported where they are used: they import
+# JAX, which the command must not import before it has checked the environment JAX reads
+# at its import (app.main).
 
 __all__ = ["MAP_POINTS", "MAX_POINTS", "map_speeds", "sweep_speeds", "vary_axes", "vary_values"]
 
@@ -15,16 +16,18 @@ MAX_POINTS = 100_000
 """The most values a ``--vary`` study or speeds a ``--speeds`` grid may have."""
 
 
-def _count(flag: str, text, lo: int) -> int:
-    """N of ``flag``: an integer written in digits, in [lo, MAX_POINTS]."""
-    allowed = f"must be an integer in [{lo}, {MAX_POINTS}]"
+def _count(flag: str, text, lo: int, hi: int = MAX_POINTS) -> int:
+    """N of ``flag``: an integer written in digits, in [lo, hi]."""
+    from ...rules import quoted, shorten
+
+    allowed = f"must be an integer in [{lo}, {hi}]"
     try:
         n = int(text)  # "1e6" and "2.0" are not integers as written; say so, not ">= 1"
     except ValueError:
         raise ValueError(
             f"{flag}: N = {quoted(text)} is invalid: {allowed}, written in digits"
         ) from None
-    if not lo <= n <= MAX_POINTS:
+    if not lo <= n <= hi:
         raise ValueError(f"{flag}: N = {shorten(str(n), 30)} is invalid: {allowed}")
     return n
 
@@ -72,6 +75,8 @@ def sweep_speeds(args, cfg):
     checked before any work: MAX must be a flutter search's speed_max (the sweep is followed
     by a flutter search over [max(MIN, SPEED_LOWEST), MAX]), and MIN = 0 is refused where the
     scheme cannot be analysed at rest."""
+    from ...config.validation import SPEED_HIGHEST, SPEED_LOWEST
+
     if args.speeds is None:
         return float(cfg.flutter.speed_min), float(cfg.flutter.speed_max), 300
     lo, hi, n = args.speeds
@@ -107,6 +112,8 @@ MAP_POINTS = 1000
 def map_speeds(args) -> tuple[float, float, int]:
     """MIN, MAX and N of a stability map's ``--speeds``: 0 < MIN < MAX <= SPEED_HIGHEST,
     2 <= N <= MAP_POINTS (every point is a time-domain run per amplitude)."""
+    from ...config.validation import SPEED_HIGHEST
+
     lo, hi, n = args.speeds
     try:
         lo, hi = float(lo), float(hi)
@@ -116,7 +123,4 @@ def map_speeds(args) -> tuple[float, float, int]:
         raise ValueError(
             f"--speeds: need finite 0 < MIN < MAX <= {SPEED_HIGHEST:g} (m/s), got {lo} {hi}"
         )
-    n = _count("--speeds", n, 2)
-    if n > MAP_POINTS:
-        raise ValueError(f"--speeds: N = {n} is invalid: must be an integer in [2, {MAP_POINTS}]")
-    return lo, hi, n
+    return lo, hi, _count("--speeds", n, 2, MAP_POINTS)
