@@ -177,7 +177,7 @@ def test_two_processes_give_the_single_process_answer(tmp_path):
         ({"coordinator": "h:99999", "num_processes": 2, "process_id": 0}, "coordinator"),
         ({"coordinator": "h:1234", "num_processes": 0, "process_id": 0}, "num_processes"),
         ({"coordinator": "h:1234", "num_processes": 2, "process_id": 2}, "process_id"),
-        ({"coordinator": "h:1234", "num_processes": "two", "process_id": 0}, "integers"),
+        ({"coordinator": "h:1234", "num_processes": "two", "process_id": 0}, "num_processes"),
     ],
 )
 def test_distributed_setup_refusals(kwargs, needle, monkeypatch):

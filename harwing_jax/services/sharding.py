@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import re
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -30,6 +31,8 @@ import jax.tree_util as jtu
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ..rules import shorten
+
 __all__ = [
     "AXIS",
     "DistributedSetup",
@@ -37,6 +40,10 @@ __all__ = [
     "device_mesh",
     "initialize",
     "is_lead",
+    "JOIN_TIMEOUT_S",
+    "JoinFailed",
+    "PartnerLost",
+    "join_timeout",
     "over_members",
     "padded_size",
 ]
@@ -142,12 +149,64 @@ class DistributedSetup(eqx.Module):
 ENVIRONMENT = ("HARWING_COORDINATOR", "HARWING_NUM_PROCESSES", "HARWING_PROCESS_ID")
 """The environment variables :func:`initialize` reads where no argument is given."""
 
+JOIN_TIMEOUT_S = 120
+"""Seconds a process waits for its partners to join (``HARWING_JOIN_TIMEOUT_S``), and for
+their answer to the check that they all agree on the run."""
+
+MAX_PROCESSES = 2**31 - 1
+"""The most processes of one run: JAX's coordination service counts them in a C int."""
+
+
+def _given(argument, name: str, variable: str):
+    """(value, what it is called in messages): the argument by its name (the CLI adds the
+    flag), else the environment variable by its own; an empty variable counts as unset."""
+    if argument is not None and argument != "":
+        return argument, name
+    return os.environ.get(variable) or None, variable
+
+
+def _integer(value, name: str, low: int, high: int, allowed: str) -> int:
+    """An integer argument, or the digits of a variable (``2.5`` is not truncated to 2)."""
+    text = str(value).strip()
+    if (
+        isinstance(value, bool)
+        or not re.fullmatch(r"[+-]?[0-9]+", text)
+        or not (low <= int(text) <= high)
+    ):
+        shown = shorten(text, 40) if isinstance(value, int) else repr(shorten(text, 40))
+        raise ValueError(f"{name} = {shown} is invalid: must be {allowed}")
+    return int(text)
+
 
 def _setup(coordinator, num_processes, process_id) -> DistributedSetup | None:
-    env = os.environ
-    coordinator = coordinator or env.get(ENVIRONMENT[0])
-    num_processes = num_processes if num_processes is not None else env.get(ENVIRONMENT[1])
-    process_id = process_id if process_id is not None else env.get(ENVIRONMENT[2])
+    (coordinator, c_name), (num_processes, n_name), (process_id, p_name) = (
+        _given(value, name, variable)
+        for value, name, variable in zip(
+            (coordinator, num_processes, process_id),
+            ("coordinator", "num_processes", "process_id"),
+            ENVIRONMENT,
+            strict=True,
+        )
+    )
+    # Each value given is checked on its own first, so that a bad one is named even where
+    # the others are missing.
+    if num_processes is not None:
+        num_processes = _integer(
+            num_processes, n_name, 1, MAX_PROCESSES, f"an integer in [1, {MAX_PROCESSES}]"
+        )
+    if process_id is not None:
+        high = MAX_PROCESSES if num_processes is None else num_processes
+        allowed = "an integer in [0, P - 1] for P processes"
+        if num_processes is not None:
+            allowed = f"an integer in [0, {high - 1}] ({n_name} = {num_processes})"
+        process_id = _integer(process_id, p_name, 0, high - 1, allowed)
+    if coordinator is not None:
+        host, _, port = str(coordinator).rpartition(":")
+        if not host or not (port.isascii() and port.isdigit()) or not 0 < int(port) < 65536:
+            raise ValueError(
+                f"{c_name} = {shorten(str(coordinator), 80)!r} is invalid: must be host:port "
+                "with a port in [1, 65535], e.g. node0:12355"
+            )
     given = [x is not None for x in (coordinator, num_processes, process_id)]
     if not any(given):
         return None
@@ -157,24 +216,61 @@ def _setup(coordinator, num_processes, process_id) -> DistributedSetup | None:
             "process's id together (--coordinator, --num-processes, --process-id, or "
             f"{', '.join(ENVIRONMENT)})"
         )
-    try:
-        num_processes, process_id = int(num_processes), int(process_id)
-    except (TypeError, ValueError):
-        raise ValueError(
-            "distributed: the process count and the process id must be integers"
-        ) from None
-    if num_processes < 1:
-        raise ValueError(f"num_processes = {num_processes} is invalid: must be >= 1")
-    if not 0 <= process_id < num_processes:
-        raise ValueError(
-            f"process_id = {process_id} is invalid: must be in [0, {num_processes - 1}]"
-        )
-    host, _, port = str(coordinator).rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(
-            f"coordinator = {coordinator!r} is invalid: expected host:port, e.g. node0:12355"
-        )
     return DistributedSetup(str(coordinator), num_processes, process_id)
+
+
+class JoinFailed(ValueError):
+    """The processes of a run could not join or do not agree (a setup the user got
+    wrong: counts, ids, host): exit 2."""
+
+
+class PartnerLost(RuntimeError):
+    """A process of the run stopped answering after the join: exit 3."""
+
+
+def join_timeout() -> float:
+    """``HARWING_JOIN_TIMEOUT_S`` (seconds, in [1, 86400]), else :data:`JOIN_TIMEOUT_S`."""
+    text = os.environ.get("HARWING_JOIN_TIMEOUT_S") or None
+    if text is None:
+        return float(JOIN_TIMEOUT_S)
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 1 <= value <= 86400:
+        raise ValueError(
+            f"HARWING_JOIN_TIMEOUT_S = {shorten(text, 40)!r} is invalid: must be a number of "
+            "seconds in [1, 86400]"
+        )
+    return value
+
+
+def _agree(setup: DistributedSetup, timeout: float) -> None:
+    """JoinFailed unless every process was started with the same process count: each
+    publishes its own in the coordination service's key-value store and compares the
+    others' (JAX joins processes whose counts differ, and the run then hangs or is
+    silently wrong)."""
+    from jax._src import distributed  # the coordination client JAX itself joined with
+
+    client = distributed.global_state.client
+    if client is None:  # pragma: no cover - initialize() has just joined
+        return
+    client.key_value_set(f"harwing/count/{setup.process_id}", str(setup.num_processes))
+    for other in range(setup.num_processes):
+        try:
+            theirs = client.blocking_key_value_get(f"harwing/count/{other}", int(1000 * timeout))
+        except Exception:  # noqa: BLE001 - a deadline or a vanished service, both "no answer"
+            raise JoinFailed(
+                f"distributed: process {other} did not answer within {timeout:g} s after the "
+                "join; start every process with the same --coordinator and --num-processes "
+                "and a distinct --process-id in [0, P - 1]"
+            ) from None
+        if int(theirs) != setup.num_processes:
+            raise JoinFailed(
+                f"distributed: this process was started with {setup.num_processes} processes "
+                f"but process {other} with {theirs}; give every process the same "
+                "--num-processes (HARWING_NUM_PROCESSES)"
+            )
 
 
 def initialize(coordinator=None, num_processes=None, process_id=None, *, auto=False):
@@ -191,11 +287,23 @@ def initialize(coordinator=None, num_processes=None, process_id=None, *, auto=Fa
     if auto:
         jax.distributed.initialize()
         return DistributedSetup("auto", jax.process_count(), jax.process_index())
-    jax.distributed.initialize(
-        coordinator_address=setup.coordinator,
-        num_processes=setup.num_processes,
-        process_id=setup.process_id,
-    )
+    timeout = join_timeout()
+    try:
+        # JAX's own deadline later than the caller's watchdog (edges/cli/app.py), whose
+        # one line comes first; JAX's ends the process natively.
+        jax.distributed.initialize(
+            coordinator_address=setup.coordinator,
+            num_processes=setup.num_processes,
+            process_id=setup.process_id,
+            initialization_timeout=int(timeout) + 60,
+        )
+    except Exception as e:  # noqa: BLE001 - jaxlib raises several types for one cause
+        raise JoinFailed(
+            f"distributed: could not join the run at {setup.coordinator} as process "
+            f"{setup.process_id} of {setup.num_processes} "
+            f"({shorten(str(e).splitlines()[0] if str(e) else type(e).__name__, 160)})"
+        ) from None
+    _agree(setup, timeout)
     return setup
 
 

@@ -14,13 +14,24 @@ flag that set the key (``--speed-min``).
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
 import time
 
 from . import analyses, design, jobs, runs, stability
-from .common import EXIT_INTERRUPTED, EXPECTED_ERRORS, Parser, exit_code, progress, with_flags
+from .common import (
+    EXIT_INTERRUPTED,
+    EXIT_INVALID,
+    EXIT_NUMERICAL,
+    EXPECTED_ERRORS,
+    Parser,
+    check_environment,
+    exit_code,
+    progress,
+    with_flags,
+)
 
 __all__ = ["COMMANDS", "build_parser", "entry", "main"]
 
@@ -98,9 +109,10 @@ def _message(error: BaseException, args) -> str:
     return f"numerical failure: {error}"
 
 
-GRACE_S = 2.0
+GRACE_S = 1.5
 """Seconds a signal's Python handler is given to unwind the command before the watcher
-ends the process itself (:func:`_watch_signals`)."""
+ends the process itself (:func:`_watch_signals`): inside the bound of 2 s for the whole
+exit, with room for the process that supervises a run of several (.supervise)."""
 
 
 def _watch_signals(command: str):
@@ -156,23 +168,83 @@ def _watch_signals(command: str):
     return stop
 
 
-def _join(args) -> bool:
-    """Join a run of several processes where the flags or the environment ask for one;
-    whether this process is the one that prints and writes ``--out``."""
+def _redeliver(terminated: list, fallback):
+    """An unraisable-exception hook for the command's run. A signal's KeyboardInterrupt
+    raised inside a callback that Python cannot propagate from (JAX's garbage-collection
+    callback, a weakref finaliser) is printed as "Exception ignored ... Traceback" and
+    swallowed. Here it is not printed; the signal is sent again, so that its handler runs
+    once the callback has returned and the command unwinds from there (``--out`` restored,
+    one line, 130 or 143) instead of waiting for the watcher."""
+    import os
+
+    def hook(unraisable) -> None:
+        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
+            fallback(unraisable)
+            return
+        number = signal.SIGTERM if terminated else signal.SIGINT
+        if terminated:
+            terminated.clear()  # the handler records it again when it runs
+        # From another thread a moment later: sent from here, the handler would run inside
+        # this hook, and its exception would be unraisable again.
+        threading.Timer(0.01, os.kill, (os.getpid(), number)).start()
+
+    return hook
+
+
+def _join(args) -> tuple[bool, bool]:
+    """Join a run of several processes where the flags or the environment ask for one:
+    (whether it is one, whether this process is the one that prints and writes ``--out``).
+    A join that does not complete within ``HARWING_JOIN_TIMEOUT_S`` ends the process with
+    one line and exit 2 (JAX's own deadline, later, aborts natively)."""
     if not hasattr(args, "coordinator"):
-        return True
+        return False, True
     from ...services import sharding
 
-    setup = sharding.initialize(args.coordinator, args.num_processes, args.process_id)
+    timeout = sharding.join_timeout()
+    armed = threading.Event()
+    armed.set()
+
+    def give_up():
+        if armed.is_set():
+            print(
+                f"harwing {args.command}: distributed: the processes did not all join within "
+                f"{timeout:g} s (HARWING_JOIN_TIMEOUT_S); start every process with the same "
+                "--coordinator (a host every process resolves) and --num-processes, and a "
+                "distinct --process-id in [0, P - 1]",
+                file=sys.stderr,
+            )
+            sys.stderr.flush()
+            os._exit(EXIT_INVALID)
+
+    watchdog = threading.Timer(timeout, give_up)
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        setup = sharding.initialize(args.coordinator, args.num_processes, args.process_id)
+    finally:
+        armed.clear()
+        watchdog.cancel()
     if setup is None:
-        return True
+        return False, True
     progress(f"process {setup.process_id} of {setup.num_processes} ({setup.coordinator})")
     if not sharding.is_lead():
         args.out = None
-    return sharding.is_lead()
+    return True, sharding.is_lead()
+
+
+def _prog(argv: list[str] | None) -> str:
+    """``harwing COMMAND`` before the command line is parsed (the only option ahead of a
+    command is --help), so that every refusal starts the same way."""
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    return f"harwing {words[0]}" if words and words[0] in COMMANDS else "harwing"
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:  # before the parser, whose scheme names import JAX
+        check_environment()
+    except ValueError as e:
+        print(f"{_prog(argv)}: {e}", file=sys.stderr)
+        return EXIT_INVALID
     args = build_parser().parse_args(argv)
     import jax
 
@@ -181,11 +253,6 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()
     t0 = time.perf_counter()
-    try:
-        lead = _join(args)
-    except ValueError as e:
-        print(f"harwing {args.command}: {_message(e, args)}", file=sys.stderr)
-        return exit_code(e)
     terminated = []
 
     def on_sigterm(signum, frame):  # unwinds like Ctrl-C, so --out's staging is removed
@@ -193,9 +260,22 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt("terminated")
 
     in_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, on_sigterm) if in_main else None
+    previous = {}
+    if in_main:
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, on_sigterm)
+        # Ctrl-C stops the command however it was started: a background job of a
+        # non-interactive shell (`cmd &` in a script) inherits SIGINT ignored, and then
+        # Python installs no KeyboardInterrupt handler of its own.
+        if not callable(signal.getsignal(signal.SIGINT)):
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, signal.default_int_handler)
     stop_watching = _watch_signals(args.command) if in_main else None
+    previous_hook = sys.unraisablehook
+    if in_main:
+        sys.unraisablehook = _redeliver(terminated, previous_hook)
+    several = False
     try:
+        # After the handlers: Ctrl-C and SIGTERM end a wait for partners too.
+        several, lead = _join(args)
         result = _run(args)
     except EXPECTED_ERRORS as e:
         if terminated and isinstance(e, KeyboardInterrupt):
@@ -203,10 +283,26 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_TERMINATED
         print(f"harwing {args.command}: {_message(e, args)}", file=sys.stderr)
         return exit_code(e)
+    except Exception as e:  # noqa: BLE001 - see below
+        if not several:
+            raise  # a bug: its traceback
+        # Over several processes a collective that fails (Gloo's or NCCL's deadline) means
+        # a partner stopped answering; the interpreter's teardown would then abort in
+        # jax.distributed's shutdown, so the process ends here.
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(
+            f"harwing {args.command}: a partner process stopped answering mid-run ({first[:200]})",
+            file=sys.stderr,
+        )
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_NUMERICAL)
     finally:
         if in_main:  # main may run again in this process (the tests call it in-process)
+            sys.unraisablehook = previous_hook
             stop_watching()
-            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+            for number, handler in previous.items():
+                signal.signal(number, signal.SIG_DFL if handler is None else handler)
     if terminated:  # its exception was swallowed (a gc callback): the command ran on
         print(f"harwing {args.command}: terminated (SIGTERM)", file=sys.stderr)
         return EXIT_TERMINATED
@@ -237,9 +333,24 @@ def entry() -> None:
     in JAX's own exit hooks. ``--out`` has been restored by then."""
     import os
 
+    from .supervise import several_processes, supervise
+
+    if several_processes(sys.argv[1:]):
+        sys.exit(supervise(sys.argv[1:]))
     code = main()
     if code in (EXIT_TERMINATED, EXIT_INTERRUPTED):
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
+
+    # The command is over and its output written: a signal during the interpreter's
+    # teardown (JAX's exit hooks take a while) ends the process quietly with its code,
+    # rather than with the raw signal or a traceback from inside a hook.
+    def quietly(number, frame):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(128 + number)
+
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, quietly)
     sys.exit(code)
