@@ -241,3 +241,139 @@ def test_the_reproduce_stage_maps_and_tabulates_both_readings(monkeypatch, tmp_p
     assert "| none |" in text and "10 deg, at-speed" in text
     for f in figs:
         assert_png(f)
+
+
+# --------------------------------------------------------------- the map's edges (issue 25)
+# MR at 0 V in the map's chunk of 8 and 8 s runs (the compiled shape of mr_off_map): 1 J at
+# 30 and 36 m/s diverges within a second, at 8 and 9 m/s it decays; 1e9 J needs more
+# solver steps a sample period than the solver's bound and fails in its first sample.
+
+
+def _map_cli(monkeypatch, *argv):
+    import functools
+
+    from harwing_jax.services import stability_map as service
+
+    monkeypatch.setattr(service, "stability_map", functools.partial(stability_map, chunk=CHUNK))
+    return harwing("stability-map", "--control", "mr-off", *argv)
+
+
+def _summary(run) -> str:
+    lines = [line for line in run.err_lines if "boundary (m/s) per" in line]
+    assert len(lines) == 1, run
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def unstable_and_failed():
+    """A row that decays at no speed (1 J at 30 and 36 m/s) and one whose runs all fail."""
+    with pytest.MonkeyPatch.context() as mp:
+        return _map_cli(mp, "--speeds", "30", "36", "2", "--energies", "1,1e9", "--json")
+
+
+def test_rows_without_a_boundary_say_whether_they_were_unstable_or_failed(unstable_and_failed):
+    run = unstable_and_failed
+    assert run.code == 0, run
+    res = run.json
+    assert res["boundary_m_s"] == [None, None]
+    assert res["outcome"] == ["unstable everywhere", "failed"]
+    assert res["maps"][0]["outcome"] == res["outcome"]
+    assert res["reason"] == [
+        "not decaying at any speed mapped",
+        "the solver failed at every speed mapped",
+    ]
+    assert _summary(run).endswith("per J: 1: unstable everywhere, 1e+09: failed"), run
+
+
+def test_a_row_stable_everywhere_is_not_labelled_like_an_unstable_one(monkeypatch):
+    run = _map_cli(monkeypatch, "--speeds", "8", "9", "2", "--energies", "1", "--json")
+    assert run.code == 0, run
+    assert run.json["boundary_m_s"] == [None]
+    assert run.json["outcome"] == ["stable everywhere"]
+    assert _summary(run).endswith("per J: 1: stable everywhere"), run
+
+
+def test_a_map_whose_every_run_failed_exits_3_with_one_line(monkeypatch):
+    run = _map_cli(monkeypatch, "--speeds", "30", "36", "2", "--energies", "1e9", "--json")
+    assert run.code == 3 and run.out == "", run
+    errors = [line for line in run.err_lines if not line.startswith("[harwing]")]
+    assert errors == [
+        "harwing stability-map: numerical failure: the ODE solver failed (its step limit or "
+        "a non-finite state) in every run of the mr-off map (2 runs, 30 to 36 m/s, 1e+09 J); "
+        "map smaller energies, or loosen simulation.rtol/atol"
+    ], run
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--amplitudes", ""], "--amplitudes: the list is empty"),
+        (["--amplitudes", " , "], "--amplitudes: the list is empty"),
+        (["--energies", ""], "--energies: the list is empty"),
+        (["--amplitudes", "1,,3"], "--amplitudes: '1,,3' has an empty item"),
+        (["--energies", "1,"], "--energies: '1,' has an empty item"),
+        (["--control", "mr-off,", "--amplitudes", "1"], "--control: 'mr-off,' has an empty"),
+    ],
+)
+def test_an_empty_list_or_item_is_refused_not_replaced_by_the_default(argv, needle, monkeypatch):
+    from harwing_jax.services import stability_map as service
+
+    def no_map(*args, **kwargs):
+        raise AssertionError("the map ran")
+
+    monkeypatch.setattr(service, "stability_map", no_map)
+    assert_invalid(harwing("stability-map", "--control", "mr-off", *argv), needle)
+
+
+@pytest.mark.parametrize("n", ["1", "1001"])
+def test_the_speed_count_message_states_the_limit_that_is_enforced(n):
+    import argparse
+
+    from harwing_jax.edges.cli.ranges import MAP_POINTS, map_speeds
+
+    assert MAP_POINTS == 1000
+    run = harwing("stability-map", "--control", "mr-off", "--speeds", "10", "20", n)
+    assert_invalid(run, f"--speeds: N = {n} is invalid: must be an integer in [2, 1000]")
+    assert map_speeds(argparse.Namespace(speeds=["10", "20", "1000"])) == (10.0, 20.0, 1000)
+
+
+def test_each_batch_is_announced_with_its_runs_and_estimated_solver_steps(monkeypatch):
+    """The shape of the issue's map (1e3 and 1e5 J, whose refinement went silent for
+    minutes) with the runs faked: below 20 m/s they decay. Before the grid and before each
+    refinement step a line gives the runs and the estimated solver steps: the 1e5 J run's
+    within a factor of 3 of the 6.7e5 a second measured (timedomain.simulate, 0.25 s at
+    23 m/s: 167881 steps, where the dampers slide throughout)."""
+    from harwing_jax.services.runner import Runner
+    from harwing_jax.status import Status
+
+    events = []
+
+    def fake_runs(self, speeds, x0, options):
+        events.append(("runs", speeds.shape[0]))
+        n, decays = speeds.shape[0], speeds < 20.0
+        return {
+            "rates": np.where(decays, -1.0, 1.0),
+            "decays": decays,
+            "status": np.full(n, int(Status.FOUND)),
+            "windows": np.tile([0.0, options.duration], (n, 1)),
+            "rest": np.zeros(n, bool),
+        }
+
+    monkeypatch.setattr(Runner, "runs", fake_runs)
+    m = stability_map(
+        presets.hu_zhou_2007(), "mr-off", [10.0, 23.0, 36.0], [1e3, 1e5], by="energy",
+        chunk=CHUNK, progress=lambda text: events.append(("say", text)),
+    )  # fmt: skip
+    said = [e[1] for e in events if e[0] == "say"]
+    steps = [t for t in said if "solver steps in the longest run" in t]
+    assert "the grid: 6 runs in 1 batched call(s) of 8" in steps[0], said
+    batches = 0  # every batch of runs is preceded by its announcement
+    for i, (kind, _) in enumerate(events):
+        if kind == "runs" and (i == 0 or events[i - 1][0] == "say"):
+            assert "solver steps" in events[i - 1][1], events[: i + 1]
+            batches += 1
+    assert batches >= 3 and len(steps) == batches, said
+    assert "refinement step 1: 2 bracket(s)" in steps[1], said
+    longest = float(steps[1].split("about ")[1].split(" solver steps")[0])
+    assert 8 * 6.7e5 / 3 < longest < 8 * 6.7e5 * 3, steps[1]  # 8 s runs at 1e5 J
+    assert m.outcome == ["found", "found"]

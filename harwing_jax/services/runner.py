@@ -1,4 +1,4 @@
-"""The runs of one configuration, batched: their settings and memory, the convergence
+"""The runs of one configuration, batched: their settings, memory and work, the convergence
 check of loose tolerances, and the extension of marginal runs (docs/conventions.md §8).
 
 :class:`Runner` is what the semi-active search and the stability map share: speeds and
@@ -8,6 +8,7 @@ initial sizes in, growth rates and verdicts out, every verdict by the same rules
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 
 import equinox as eqx
@@ -21,6 +22,7 @@ from ..params import Config
 from ..programs import RunOptions
 from ..rules import float_vector
 from ..simulate import Integrator
+from ..simulate.loop_inputs import steps_per_cycle
 from ..status import Status
 from .initial_condition import initial_condition
 from .prepare import NumericalFailure, check_speed, state_count
@@ -34,6 +36,7 @@ __all__ = [
     "Runner",
     "check_duration",
     "check_run_memory",
+    "estimated_steps",
     "marginal",
     "needs_check",
     "run_options",
@@ -130,6 +133,31 @@ def check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, sta
 
 
 _growth_rates = eqx.filter_jit(programs.growth_rates)
+_plant = eqx.filter_jit(programs.uncontrolled_plant)
+
+
+def estimated_steps(cfg: Config, scheme, options: RunOptions, x0, plant=None, omega=None):
+    """About how many solver steps each run from plant states ``x0`` (rows) takes, before
+    any is traced, as its memory is estimated (check_run_memory): one a sample period, and
+    with MR dampers the Bouc-Wen steps of every cycle at the run's initial stroke
+    (:func:`..simulate.loop_inputs.steps_per_cycle`, its max over the dampers: the stiffest
+    sets the step). Within a factor of about 2 where the dampers slide (1.6 x at 1e3 J on
+    the paper's wing); a wing the friction holds takes fewer. ``plant``: the uncontrolled
+    plant on host arrays and ``omega`` (rad/s) its critical frequency, needed only for MR
+    dampers."""
+    x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+    floor = options.duration * options.sample_rate
+    steps = np.full(x0.shape[0], floor)
+    if scheme.linear or plant is None or not omega or not math.isfinite(omega):
+        return steps  # no stiff device: the steps end at every sample instant
+    shapes = np.asarray(plant.damper_shapes)
+    deflection, rate = x0[:, plant.q] @ shapes.T, x0[:, plant.qdot] @ shapes.T
+    stroke = float(cfg.dampers.lever_arm) * np.hypot(deflection, rate / omega)
+    cycles = options.duration * omega / (2 * math.pi)
+    for i, x in enumerate(np.max(stroke, axis=1, initial=0.0)):
+        per_cycle = steps_per_cycle(cfg.mr, float(x), options.rtol) if x > 0 else 0.0
+        steps[i] += cycles * per_cycle
+    return steps
 
 
 def needs_check(cfg: Config, x0) -> bool:
@@ -154,11 +182,37 @@ class Runner:
     bisection pays only for its runs. ``sizes`` (deg or J, default the configured size)
     go with the speeds, member by member."""
 
-    def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None):
+    def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None, progress=None):
         self.cfg, self.scheme, self.options = cfg, scheme, options
         self.parameters = programs.as_arrays(cfg.parameters)
         self.initial = initial_condition(cfg, reference)
         self.checked = False
+        self.progress = progress  # told of the work a call adds: its marginal reruns
+        self._motion = {}
+
+    def estimated_steps(self, speeds, x0, options: RunOptions | None = None) -> np.ndarray:
+        """:func:`estimated_steps` of runs at ``speeds`` from ``x0`` (the plant and its
+        critical frequency at the eigenvector's speed assembled once)."""
+        options = self.options if options is None else options
+        if self.scheme.linear:
+            return estimated_steps(self.cfg, self.scheme, options, x0)
+        if "plant" not in self._motion:
+            self._motion["plant"] = jax.device_get(_plant(self.parameters))
+        plant = self._motion["plant"]
+        speeds = np.broadcast_to(np.asarray(speeds, dtype=np.float64), (len(x0),))
+        at = speeds if self.initial.reference_m_s is None else [self.initial.reference_m_s]
+        # at-speed states: the highest of their frequencies, so that no run is underrated
+        omega = max(self._omega(plant, float(u)) for u in np.unique(at))
+        return estimated_steps(self.cfg, self.scheme, options, x0, plant, omega)
+
+    def _omega(self, plant, speed: float) -> float:
+        # the critical (least damped oscillatory) frequency, which the initial state has
+        key = ("omega", speed)
+        if key not in self._motion:
+            lam = np.linalg.eigvals(np.asarray(plant.state_matrix(np.float64(speed))))
+            lam = lam[np.abs(lam.imag) > 1e-9 * np.abs(lam)]
+            self._motion[key] = float(np.abs(lam[np.argmax(lam.real)].imag)) if lam.size else 0.0
+        return self._motion[key]
 
     def __call__(self, speeds, sizes=None, tight: bool = False) -> dict[str, np.ndarray]:
         speeds = float_vector("speeds", speeds, "m/s")
@@ -181,6 +235,13 @@ class Runner:
             size = speeds.shape[0]
             padded = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
             longer = dataclasses.replace(options, duration=EXTENSION * options.duration)
+            if self.progress:
+                steps = self.estimated_steps(speeds[idx], x0[idx], longer)
+                self.progress(
+                    f"{self.scheme.name}: {idx.size} marginal run(s) rerun {EXTENSION:g} "
+                    f"times longer ({longer.duration:g} s), about {np.max(steps):.2g} solver "
+                    "steps in the longest"
+                )
             more = self.runs(speeds[padded], x0[padded], longer)
             for key in ("rates", "decays", "status", "windows", "rest"):
                 out[key][idx] = more[key][: idx.size]

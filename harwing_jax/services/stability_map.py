@@ -12,16 +12,26 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
 from ..params import Config
 from ..rules import float_vector
+from ..status import Status
 from .api import flutter
-from .prepare import check_speeds, host_only, resolve_scheme
+from .prepare import NumericalFailure, check_speeds, host_only, resolve_scheme
 from .timedomain import BISECTION_TOLERANCE, Runner, check_run_memory, run_options
 
-__all__ = ["CHUNK", "StabilityMap", "check_sizes", "linear_flutter_speeds", "stability_map"]
+__all__ = [
+    "CHUNK",
+    "MAX_SIZES",
+    "OUTCOMES",
+    "StabilityMap",
+    "check_sizes",
+    "linear_flutter_speeds",
+    "stability_map",
+]
 
 CHUNK = 32
 """Runs per batched call of the map's grid (the last chunk padded): one compiled shape
@@ -29,6 +39,20 @@ whatever the grid, and progress between chunks."""
 
 MAX_RUNS = 20_000
 """Most runs one map may ask for (grid and refinement together)."""
+
+MAX_SIZES = 64
+"""Most sizes (rows) of one map."""
+
+OUTCOMES = (
+    "found",
+    "stable everywhere",
+    "unstable everywhere",
+    "unstable at the lowest speed",
+    "failed",
+)
+"""What a row's grid says (``StabilityMap.outcome``): a boundary found; every run decays;
+no run decays; the lowest speed's run does not decay but a higher one's does (no boundary
+to narrow from below); the solver failed at every speed. Only "found" has a boundary."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,8 +77,10 @@ class StabilityMap:
     if none in range (or the lowest speed already does not decay: see ``reason``)."""
     bracket_m_s: list
     reason: list
-    """Per row: "found", "decaying at every speed mapped" or "not decaying at the lowest
-    speed mapped", and where the solver failed."""
+    """Per row: the outcome in words ("decaying at every speed mapped", ...), and where the
+    solver failed."""
+    outcome: list
+    """Per row: one of OUTCOMES."""
     runs: int
 
     def to_dict(self) -> dict:
@@ -73,6 +99,7 @@ class StabilityMap:
             "boundary_m_s": self.boundary_m_s,
             "bracket_m_s": self.bracket_m_s,
             "reason": self.reason,
+            "outcome": self.outcome,
             "runs": self.runs,
         }
 
@@ -82,8 +109,8 @@ def check_sizes(values, by: str) -> np.ndarray:
     naming --amplitudes or --energies."""
     name, unit = ("amplitudes", "deg") if by == "aileron" else ("energies", "J")
     sizes = float_vector(name, values, unit)
-    if sizes.shape[0] < 1 or sizes.shape[0] > 64:
-        raise ValueError(f"{name}: give between 1 and 64 values, got {sizes.shape[0]}")
+    if not 1 <= sizes.shape[0] <= MAX_SIZES:
+        raise ValueError(f"{name}: give between 1 and {MAX_SIZES} values, got {sizes.shape[0]}")
     if not np.all(np.isfinite(sizes)):
         raise ValueError(f"{name}: every value must be a finite number ({unit})")
     if by == "aileron" and not np.all((sizes > 0) & (sizes < 90)):
@@ -128,8 +155,12 @@ def stability_map(
     ``speeds``: increasing speeds (m/s); ``sizes``: initial tip aileron amplitudes in deg
     (``by="aileron"``) or structural energies in J (``by="energy"``); the eigenvector is
     ``simulation.initial_mode``'s. The same verdict as :func:`.timedomain.semi_active_flutter`
-    (a failed run counts as not decaying; loose tolerances are checked by a rerun).
-    ``chunk``: runs per batched call (a new value compiles anew)."""
+    (a failed run counts as not decaying; loose tolerances are checked by a rerun); a row
+    without a boundary says why in ``outcome`` (OUTCOMES), and a grid whose every run
+    failed raises NumericalFailure. ``chunk``: runs per batched call (a new value compiles
+    anew). ``progress`` is told, before each batch (the grid, each refinement step), its
+    runs and their estimated solver steps (:func:`.runner.estimated_steps`), and after
+    each batched call how far it got."""
     scheme = resolve_scheme(cfg, control, linear=False)
     if by not in ("aileron", "energy"):
         raise ValueError(f"by = {by!r} is invalid: must be 'aileron' or 'energy'")
@@ -150,26 +181,38 @@ def stability_map(
         )
     check_run_memory(cfg, scheme, options, chunk, states=False)
     sized = _sized(cfg, by)
-    runner = Runner(sized, scheme, options)
-    row, col = np.divmod(np.arange(n_rows * n_speeds), n_speeds)
-    runner.initial.states(speeds[col], sizes[row])  # a size it cannot use: refused first
     say = progress or (lambda _: None)
+    runner = Runner(sized, scheme, options, progress=say)
+    row, col = np.divmod(np.arange(n_rows * n_speeds), n_speeds)
+    x0, _ = runner.initial.states(speeds[col], sizes[row])  # a size it cannot use: refused
+    work = runner.estimated_steps(speeds[col], x0).reshape(n_rows, n_speeds)
     say(
         f"stability-map: {scheme.name}, {n_rows} x {n_speeds} runs of {options.duration:g} s "
         f"from the {runner.initial.eigenvector()}, then each boundary refined to "
-        f"{BISECTION_TOLERANCE} m/s"
+        f"{BISECTION_TOLERANCE} m/s; the grid: {_work(work.ravel(), chunk, options)}"
     )
 
-    grid = _chunked(runner, speeds[col], sizes[row], chunk, say, scheme.name)
+    started = time.perf_counter()
+    grid = _chunked(runner, speeds[col], sizes[row], chunk, say, f"{scheme.name}, grid")
+    say(
+        f"stability-map: {scheme.name}, grid: {n_rows * n_speeds} runs done in "
+        f"{time.perf_counter() - started:.0f} s"
+    )
     rates = grid["rates"].reshape(n_rows, n_speeds)
     decays = grid["decays"].reshape(n_rows, n_speeds)
-    failed = [list(speeds[np.isnan(rates[i])]) for i in range(n_rows)]
+    ran = ~np.isnan(rates)
+    if not ran.any():
+        raise _all_failed(scheme.name, grid["status"], speeds, sizes, by)
+    failed = [list(speeds[~ran[i]]) for i in range(n_rows)]
 
     grows = ~decays  # a failed run counts as not decaying, conservatively
     first = np.where(grows.any(axis=1), np.argmax(grows, axis=1), -1)
     live = np.flatnonzero(first > 0)
     lo = np.where(first > 0, speeds[np.maximum(first - 1, 0)], np.nan)
     hi = np.where(first > 0, speeds[np.maximum(first, 0)], np.nan)
+    # a row's runs inside its bracket take about what its runs at the bracket's ends take
+    cols = np.stack([np.maximum(first - 1, 0), np.maximum(first, 0)])
+    bracket_work = np.max(work[np.arange(n_rows), cols], axis=0)
     refine_runs, step = 0, 0
     while True:
         open_ = [int(i) for i in live if hi[i] - lo[i] > BISECTION_TOLERANCE]
@@ -181,9 +224,16 @@ def stability_map(
         frac = np.arange(1, k + 1) / (k + 1)
         pts = np.concatenate([lo[i] + frac * (hi[i] - lo[i]) for i in open_])
         rows = np.repeat(open_, k)
-        out = _chunked(runner, pts, sizes[rows], chunk, lambda _: None, scheme.name)
-        refine_runs += pts.shape[0]
         step += 1
+        label = f"{scheme.name}, refinement step {step}"
+        say(
+            f"stability-map: {label}: {len(open_)} bracket(s), widest "
+            f"{max(hi[i] - lo[i] for i in open_):.3g} m/s; "
+            f"{_work(bracket_work[rows], chunk, options)}"
+        )
+        started = time.perf_counter()
+        out = _chunked(runner, pts, sizes[rows], chunk, say, label)
+        refine_runs += pts.shape[0]
         for j, i in enumerate(open_):
             p = pts[j * k : (j + 1) * k]
             d = out["decays"][j * k : (j + 1) * k]
@@ -195,31 +245,27 @@ def stability_map(
                 hi[i], lo[i] = p[m], (p[m - 1] if m > 0 else lo[i])
         widest = max(hi[i] - lo[i] for i in open_)
         say(
-            f"stability-map: {scheme.name}, refinement step {step}: {pts.shape[0]} runs, "
-            f"widest bracket {widest:.3g} m/s"
+            f"stability-map: {label}: {pts.shape[0]} runs done in "
+            f"{time.perf_counter() - started:.0f} s, widest bracket {widest:.3g} m/s"
         )
     if live.size:
         ends = np.concatenate([lo[live], hi[live]])
         verdicts = np.concatenate([np.ones(live.size, bool), np.zeros(live.size, bool)])
         runner.confirm(ends, verdicts, np.concatenate([sizes[live], sizes[live]]))
 
-    boundary, bracket, reason = [], [], []
+    boundary, bracket, reason, outcome = [], [], [], []
     for i in range(n_rows):
         if first[i] > 0:
             boundary.append(0.5 * (lo[i] + hi[i]))
             bracket.append([float(lo[i]), float(hi[i])])
-            text = "found"
         else:
             boundary.append(None)
             bracket.append(None)
-            text = (
-                "decaying at every speed mapped"
-                if first[i] < 0
-                else "not decaying at the lowest speed mapped"
-            )
-        if failed[i]:
+        kind, text = _outcome(first[i], decays[i], ran[i])
+        if failed[i] and kind != "failed":
             text += "; the solver failed at " + ", ".join(f"{u:.4g}" for u in failed[i])
             text += " m/s, counted as not decaying"
+        outcome.append(kind)
         reason.append(text)
     return StabilityMap(
         control=scheme.name,
@@ -233,8 +279,58 @@ def stability_map(
         boundary_m_s=[None if b is None else float(b) for b in boundary],
         bracket_m_s=bracket,
         reason=reason,
+        outcome=outcome,
         runs=n_rows * n_speeds + refine_runs,
     )
+
+
+def _outcome(first: int, decays: np.ndarray, ran: np.ndarray) -> tuple[str, str]:
+    """A row's OUTCOMES entry and its reason, from its grid: ``first`` the index of the first
+    speed whose run does not decay (-1 if none), ``decays`` and ``ran`` (did not fail) per
+    speed."""
+    if first > 0:
+        return "found", "found"
+    if not ran.any():
+        return "failed", "the solver failed at every speed mapped"
+    if first < 0:
+        return "stable everywhere", "decaying at every speed mapped"
+    if decays.any():
+        return (
+            "unstable at the lowest speed",
+            "not decaying at the lowest speed mapped, decaying at a higher one",
+        )
+    return "unstable everywhere", "not decaying at any speed mapped"
+
+
+def _all_failed(name: str, status, speeds, sizes, by: str) -> NumericalFailure:
+    # a map of failures only would read as a map with no boundary: refuse it instead
+    codes = [Status(int(s)) for s in np.asarray(status)]
+    cause = next((s for s in codes if s.is_failure), Status.SOLVER_FAILED)
+    unit, what = ("deg", "amplitudes") if by == "aileron" else ("J", "energies")
+    shown = ", ".join(f"{s:g}" for s in sizes)
+    return NumericalFailure(
+        cause,
+        f"{cause.message} in every run of the {name} map ({len(codes)} runs, "
+        f"{speeds[0]:g} to {speeds[-1]:g} m/s, {shown} {unit}); map smaller {what}, or "
+        "loosen simulation.rtol/atol",
+    )
+
+
+def _work(steps: np.ndarray, chunk: int, options) -> str:
+    """The runs of a batch and their estimated solver steps, in words. The runs of one
+    batched call step together, as long as its longest, so "in all" counts each call as
+    ``chunk`` times its longest run."""
+    steps = np.asarray(steps, dtype=np.float64)
+    calls = math.ceil(steps.shape[0] / chunk)
+    total = sum(chunk * float(np.max(steps[c * chunk : (c + 1) * chunk])) for c in range(calls))
+    text = (
+        f"{steps.shape[0]} runs in {calls} batched call(s) of {chunk}, about "
+        f"{np.max(steps):.2g} solver steps in the longest run and {total:.2g} in all"
+    )
+    bound = options.integrator.max_steps
+    if np.max(steps) > bound * options.duration * options.sample_rate:
+        text += f" (over the solver's {bound} a sample period: the largest will likely fail)"
+    return text
 
 
 def _sized(cfg: Config, by: str) -> Config:
@@ -247,14 +343,15 @@ def _sized(cfg: Config, by: str) -> Config:
     return dataclasses.replace(cfg, simulation=sim)
 
 
-def _chunked(runner: Runner, speeds, sizes, chunk, say, name) -> dict[str, np.ndarray]:
+def _chunked(runner: Runner, speeds, sizes, chunk, say, label) -> dict[str, np.ndarray]:
     """``runner`` over members in chunks of ``chunk``, the last padded with its last
-    member."""
+    member; ``say`` told after each chunk but the last (whose end the caller says)."""
     n = speeds.shape[0]
     parts = []
     for start in range(0, n, chunk):
         idx = np.minimum(np.arange(start, start + chunk), n - 1)
         out = runner(speeds[idx], sizes[idx])
         parts.append({k: v[: min(chunk, n - start)] for k, v in out.items()})
-        say(f"stability-map: {name}, {min(start + chunk, n)} of {n} runs done")
+        if start + chunk < n:
+            say(f"stability-map: {label}: {start + chunk} of {n} runs done")
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}

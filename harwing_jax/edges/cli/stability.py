@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from .common import add_common, design, load, progress, write
-from .ranges import map_speeds
+from .ranges import MAP_POINTS, map_speeds
 
 __all__ = ["COMMANDS", "add_parsers", "cmd_stability_map"]
 
@@ -25,7 +25,9 @@ def add_parsers(sub, scheme_names) -> None:
         "speed, all runs of a scheme batched, and narrows per amplitude the lowest speed "
         "whose run does not decay to 0.05 m/s (docs/conventions.md §8). JSON: speeds_m_s, "
         "amplitudes_deg (or energies_j), growth_rate_per_s (one row per amplitude), "
-        "boundary_m_s (per amplitude, null if none in range), initial_energy_j; the first "
+        "boundary_m_s (per amplitude, null if none in range), outcome (per amplitude: found, "
+        "stable everywhere, unstable everywhere, unstable at the lowest speed or failed), "
+        "initial_energy_j; a map whose every run failed exits 3; the first "
         "scheme's map at the top level, every scheme's under maps. --out adds "
         "stability_map.png (the boundaries; the linear none and passive as vertical lines), "
         "growth_<scheme>.png and arrays.npz.",
@@ -40,8 +42,8 @@ def add_parsers(sub, scheme_names) -> None:
         "--speeds",
         nargs=3,
         metavar=("MIN", "MAX", "N"),
-        help="speed grid, m/s (default: 0.8 to 2.8 times the uncontrolled flutter speed, "
-        "13 speeds)",
+        help=f"speed grid, m/s, N from 2 to {MAP_POINTS} (default: 0.8 to 2.8 times the "
+        "uncontrolled flutter speed, 13 speeds)",
     )
     sizes = p.add_mutually_exclusive_group()
     sizes.add_argument(
@@ -56,9 +58,9 @@ def add_parsers(sub, scheme_names) -> None:
 
 
 def _controls(text: str, names) -> list[str]:
-    controls = [c.strip() for c in str(text).split(",") if c.strip()]
-    if not controls:
+    if not str(text).strip():
         raise ValueError("--control: name at least one scheme")
+    controls = _items("--control", text)
     for c in controls:
         if c not in names:
             raise ValueError(f"--control: unknown scheme {c!r}; allowed: {', '.join(names)}")
@@ -67,11 +69,32 @@ def _controls(text: str, names) -> list[str]:
     return controls
 
 
+def _items(flag: str, text: str) -> list[str]:
+    """The comma-separated items of ``flag``; an empty one is refused, not skipped (an empty
+    list would run the default sizes, and "1,,3" is likely a typo)."""
+    from ...rules import quoted
+
+    items = [x.strip() for x in str(text).split(",")]
+    if not any(items):
+        raise ValueError(f"{flag}: the list is empty; give values separated by commas")
+    if not all(items):
+        raise ValueError(
+            f"{flag}: {quoted(text)} has an empty item; give values separated by commas"
+        )
+    return items
+
+
 def _numbers(flag: str, text: str) -> list[float]:
+    items = _items(flag, text)
     try:
-        return [float(x) for x in str(text).split(",") if x.strip()]
+        return [float(x) for x in items]
     except ValueError:
         raise ValueError(f"{flag}: expected numbers separated by commas, got {text!r}") from None
+
+
+def _shown(boundary, outcome) -> str:
+    """A row's boundary in the summary: its speed, or why it has none."""
+    return f"{boundary:.2f}" if boundary is not None else outcome
 
 
 def cmd_stability_map(args) -> dict:
@@ -83,13 +106,17 @@ def cmd_stability_map(args) -> dict:
     controls = _controls(args.control, SCHEME_NAMES)
     by = "energy" if args.energies is not None else "aileron"
     flag = "--energies" if by == "energy" else "--amplitudes"
-    text = args.energies if by == "energy" else (args.amplitudes or DEFAULT_AMPLITUDES)
+    if by == "energy":
+        text = args.energies
+    else:  # only an absent flag takes the default: an empty one is refused
+        text = DEFAULT_AMPLITUDES if args.amplitudes is None else args.amplitudes
     sizes = check_sizes(_numbers(flag, text), by).tolist()
+    grid = None if args.speeds is None else map_speeds(args)  # before any search
     reference, _ = reference_speed(cfg)
-    if args.speeds is None:
+    if grid is None:
         speeds = np.linspace(0.8 * reference, 2.8 * reference, 13)
     else:
-        speeds = np.linspace(*map_speeds(args))
+        speeds = np.linspace(*grid)
     maps = [stability_map(cfg, c, speeds, sizes, by=by, progress=progress) for c in controls]
     linear = linear_flutter_speeds(cfg)
     first = maps[0].to_dict()
@@ -106,8 +133,8 @@ def cmd_stability_map(args) -> dict:
     }
     for m in maps:
         shown = ", ".join(
-            f"{s:g}: {'none' if b is None else f'{b:.2f}'}"
-            for s, b in zip(m.sizes, m.boundary_m_s, strict=True)
+            f"{s:g}: {_shown(b, o)}"
+            for s, b, o in zip(m.sizes, m.boundary_m_s, m.outcome, strict=True)
         )
         progress(f"{m.control} boundary (m/s) per {'deg' if by == 'aileron' else 'J'}: {shown}")
     if args.out:
