@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-TIMEOUT_S = 5  # HARWING_JOIN_TIMEOUT_S of these runs
+TIMEOUT_S = 3  # HARWING_JOIN_TIMEOUT_S of these runs
 
 
 def _AS(count: int, index: int) -> tuple[str, ...]:
@@ -67,7 +67,7 @@ def test_only_process_0_started_gives_up_after_the_join_timeout():
         )
     )
     _one_clean_line(code, out, lines)
-    assert "did not all join within 5 s" in lines[0]
+    assert f"did not all join within {TIMEOUT_S} s" in lines[0]
     assert time.perf_counter() - t < TIMEOUT_S + 25
 
 
@@ -103,7 +103,7 @@ def test_a_signal_ends_the_wait_for_partners(number, code):
         "--coordinator", f"localhost:{_port()}", "--num-processes", "2", "--process-id", "0",
         timeout=120,
     )  # fmt: skip
-    time.sleep(6.0)  # past the imports, waiting in the join
+    time.sleep(4.0)  # past the imports, waiting in the join
     t = time.perf_counter()
     process.send_signal(number)
     got, out, lines = _finish(process, bound=30)
