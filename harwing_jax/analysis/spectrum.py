@@ -28,7 +28,7 @@ from jaxtyping import Array, Bool, Complex, Float, PyTree
 
 from .criteria import RESOLUTION_FACTOR, UNSTABLE_TOL, is_oscillatory
 
-__all__ = ["Probe", "nearest", "noise", "probe", "probes"]
+__all__ = ["Probe", "noise", "probe", "probes"]
 
 _EPS = float(jnp.finfo(jnp.float64).eps)
 
@@ -66,11 +66,6 @@ class Probe(eqx.Module):
         return (e.real > RESOLUTION_FACTOR * self.resolution) & (
             e.real > UNSTABLE_TOL * jnp.abs(e)
         )
-
-
-def nearest(values: Complex[Array, " n"], targets: Complex[Array, " m"]) -> Array:
-    """For each target, the index of the nearest value."""
-    return jnp.argmin(jnp.abs(targets[:, None] - values[None, :]), axis=1)
 
 
 def probe(system: PyTree, speed: Float[Array, ""]) -> Probe:

@@ -62,12 +62,12 @@ from .benchmark_time import (
 __all__ = ["run"]
 
 OLD_EIGEN_SOLVES = 261
+"""Eigen-solves per flutter speed before the search of issue 6: a 200-point grid, 60
+bisections, one solve at the end."""
 ISSUE_24_EIGEN_SOLVES = 49
 """Before issue 24: two eigvals per probe, 20 grid probes, the noise estimate always."""
 
 _build_loop = eqx.filter_jit(build_loop)
-"""Eigen-solves per flutter speed before the search of issue 6: a 200-point grid, 60
-bisections, one solve at the end."""
 
 BASELINES = {
     "flutter_speed": "grid + brentq on the 4 n_dof-state modal matrices this code solves",
@@ -227,14 +227,12 @@ def _large(cfg, n_strips, repeats, lag=None):
 def _eigen_floor(cfg, repeats: int = 200) -> dict:
     """Microseconds of one 16 x 16 eigen-solve of the modal state matrix: NumPy per call,
     and JAX's inside a compiled loop (the unit a flutter search is made of)."""
-    import jax
-    import jax.numpy as jnp
-
     A0, A1, A2 = _matrices(cfg)
     U = np.linspace(5.0, 40.0, repeats)
     stack = A0 + U[:, None, None] * A1 + (U * U)[:, None, None] * A2
     numpy_s = median_time(lambda: [np.linalg.eigvals(a) for a in stack[:50]], 5) / 50
-    solves = jax.jit(lambda s: jax.lax.map(jnp.linalg.eigvals, s))
+    # The solve a probe makes: eigenvalues with left and right vectors.
+    solves = jax.jit(lambda s: jax.lax.map(lambda a: jax.lax.linalg.eig(a)[0], s))
     arr = jnp.asarray(stack)
     jax_s = median_time(lambda: solves(arr).block_until_ready(), 5) / repeats
     return {"numpy_us": 1e6 * numpy_s, "jax_us": 1e6 * jax_s, "states": int(A0.shape[0])}

@@ -31,7 +31,6 @@ __all__ = [
     "batched_time",
     "closed_loop_run",
     "median_time",
-    "timed",
 ]
 
 _closed_loop_run = eqx.filter_jit(programs.closed_loop_run)
@@ -117,18 +116,6 @@ def load_average() -> list:
         return [round(x, 2) for x in os.getloadavg()]
     except OSError:  # pragma: no cover
         return []
-
-
-def timed(fn, repeats: int = 1):
-    """(first result, median seconds over ``repeats`` calls, the first included): for the
-    baselines, which compile nothing, so that the run that is checked is a timed run."""
-    times, first = [], None
-    for i in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-        first = out if i == 0 else first
-    return first, statistics.median(times)
 
 
 def _setup():

@@ -125,6 +125,18 @@ def optimize(
     return _report(request, solved, budget, trials)
 
 
+def _asked(request: DesignRequest) -> dict:
+    """The report's fields that restate the request."""
+    return dict(
+        objective=request.name,
+        objective_unit=request.objective.unit,
+        maximise=request.objective.maximise,
+        control=request.control,
+        variables=request.variables,
+        method=request.method,
+    )
+
+
 def _no_damper_needed(request: DesignRequest, trials) -> OptimizeReport:
     space = space_of(request.cfg, request.variables, 0.0)
     x0 = host_design(request.cfg, space)
@@ -134,12 +146,7 @@ def _no_damper_needed(request: DesignRequest, trials) -> OptimizeReport:
     zero = design_result(request.cfg, space, x, request.control, None)
     empty = np.zeros((0, request.steps + 1))
     return OptimizeReport(
-        objective=request.name,
-        objective_unit=request.objective.unit,
-        maximise=request.objective.maximise,
-        control=request.control,
-        variables=request.variables,
-        method=request.method,
+        **_asked(request),
         budget=0.0,
         target_speed_m_s=request.target_speed,
         speed_m_s=request.speed,
@@ -218,12 +225,7 @@ def _report(request: DesignRequest, solved: Solved, budget: float, trials) -> Op
     )  # fmt: skip
     h = states.history
     return OptimizeReport(
-        objective=request.name,
-        objective_unit=request.objective.unit,
-        maximise=request.objective.maximise,
-        control=request.control,
-        variables=request.variables,
-        method=request.method,
+        **_asked(request),
         budget=None if not math.isfinite(budget) else float(budget),
         target_speed_m_s=request.target_speed,
         speed_m_s=request.speed,
