@@ -5,11 +5,17 @@ import tempfile
 import jax
 import pytest
 
+from harwing_jax.services.resources import enable_compilation_cache
+
 # The suite keeps its compiled programs in a folder of its own, so that it neither reads
 # nor fills the user's cache, and still runs the cached paths the command line takes.
 os.environ.setdefault("HARWING_CACHE_DIR", tempfile.mkdtemp(prefix="harwing-test-cache-"))
 
 jax.config.update("jax_enable_x64", True)
+# On from the start, as the command line turns it on: the two workers of `-n auto` and the
+# commands the tests start as processes then compile a program that another has compiled
+# once, not again.
+enable_compilation_cache()
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 
