@@ -1,6 +1,8 @@
 """Runs over several processes started wrongly, on localhost with real processes: every
 wait on partners ends within HARWING_JOIN_TIMEOUT_S with one line and exit 2, never a
-native abort or a traceback; signals end a wait for partners within the 2 s bound."""
+native abort or a traceback; signals end a wait for partners within the 2 s bound; a
+partner killed mid-run ends the survivor within HARWING_HEARTBEAT_TIMEOUT_S with one line
+naming the lost process and exit 3."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import time
 import pytest
 
 TIMEOUT_S = 3  # HARWING_JOIN_TIMEOUT_S of these runs
+HEARTBEAT_S = 3  # HARWING_HEARTBEAT_TIMEOUT_S of these runs
 
 
 def _AS(count: int, index: int) -> tuple[str, ...]:
@@ -26,10 +29,14 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _start(*flags, timeout=TIMEOUT_S):
-    env = dict(os.environ, HARWING_JOIN_TIMEOUT_S=str(timeout))
+def _start(*flags, timeout=TIMEOUT_S, heartbeat=HEARTBEAT_S, command="flutter"):
+    env = dict(
+        os.environ,
+        HARWING_JOIN_TIMEOUT_S=str(timeout),
+        HARWING_HEARTBEAT_TIMEOUT_S=str(heartbeat),
+    )
     return subprocess.Popen(
-        [sys.executable, "-m", "harwing_jax.edges.cli", "flutter", "--json", *flags],
+        [sys.executable, "-m", "harwing_jax.edges.cli", command, "--json", *flags],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -43,12 +50,12 @@ def _finish(process, bound=60):
     return process.returncode, out, lines
 
 
-def _one_clean_line(code, out, lines, expected_code=2):
+def _one_clean_line(code, out, lines, expected_code=2, command="flutter"):
     assert code == expected_code, (code, lines)
     assert out == ""
     assert len(lines) == 1, lines
     assert "Traceback" not in lines[0] and "Check failure" not in lines[0]
-    assert lines[0].startswith("harwing flutter: ")
+    assert lines[0].startswith(f"harwing {command}: ")
 
 
 def _pair(first, second):
@@ -120,3 +127,37 @@ def test_a_bad_join_timeout_is_refused_naming_the_variable():
     code, out, lines = _finish(process)
     _one_clean_line(code, out, lines)
     assert "HARWING_JOIN_TIMEOUT_S" in lines[0]
+
+
+def test_a_bad_heartbeat_timeout_is_refused_naming_the_variable():
+    process = _start(
+        "--coordinator", f"localhost:{_port()}", "--num-processes", "2", "--process-id", "0",
+        heartbeat="1.5",
+    )  # fmt: skip
+    code, out, lines = _finish(process)
+    _one_clean_line(code, out, lines)
+    assert "HARWING_HEARTBEAT_TIMEOUT_S" in lines[0] and "[2, 86400]" in lines[0]
+
+
+@pytest.mark.parametrize("victim", [1, 0], ids=["a partner", "the coordinator"])
+def test_a_partner_killed_mid_run_ends_the_survivor_naming_it(victim):
+    """Before: the survivor printed a Python traceback (Gloo's DEADLINE_EXCEEDED) 103 s
+    later and aborted natively, exit 134. SIGKILL, which the killed process cannot pass on
+    to its supervised child: the child must go with it, or the run goes on waiting."""
+    port = f"localhost:{_port()}"
+    runs = [
+        _start("--coordinator", port, *_AS(2, i), timeout=60, command="optimize") for i in (0, 1)
+    ]
+    joined = ""
+    while "[harwing] process " not in joined:  # the join line: now mid-run
+        line = runs[victim].stderr.readline()
+        assert line, "the victim ended before joining"
+        joined += line
+    time.sleep(1.0)
+    runs[victim].kill()
+    t = time.perf_counter()
+    code, out, lines = _finish(runs[1 - victim], bound=HEARTBEAT_S + 60)
+    runs[victim].communicate(timeout=10)
+    assert time.perf_counter() - t < HEARTBEAT_S + 15
+    _one_clean_line(code, out, lines, expected_code=3, command="optimize")
+    assert f"process {victim}" in lines[0] and "stopped answering mid-run" in lines[0]

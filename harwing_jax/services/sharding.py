@@ -40,9 +40,11 @@ __all__ = [
     "device_mesh",
     "initialize",
     "is_lead",
+    "HEARTBEAT_TIMEOUT_S",
     "JOIN_TIMEOUT_S",
     "JoinFailed",
     "PartnerLost",
+    "heartbeat_timeout",
     "join_timeout",
     "over_members",
     "padded_size",
@@ -153,6 +155,13 @@ JOIN_TIMEOUT_S = 120
 """Seconds a process waits for its partners to join (``HARWING_JOIN_TIMEOUT_S``), and for
 their answer to the check that they all agree on the run."""
 
+HEARTBEAT_TIMEOUT_S = 30
+"""Seconds without a heartbeat after which the coordination service declares a process of
+the run lost and ends the others (``HARWING_HEARTBEAT_TIMEOUT_S``). JAX's default, 100 s,
+left a survivor of a killed partner silent for 103 s; a run whose processes stall for
+longer than this without a heartbeat (they are sent from a thread of their own, so
+compiling or computing does not stop them) should raise it."""
+
 MAX_PROCESSES = 2**31 - 1
 """The most processes of one run: JAX's coordination service counts them in a C int."""
 
@@ -228,21 +237,37 @@ class PartnerLost(RuntimeError):
     """A process of the run stopped answering after the join: exit 3."""
 
 
-def join_timeout() -> float:
-    """``HARWING_JOIN_TIMEOUT_S`` (seconds, in [1, 86400]), else :data:`JOIN_TIMEOUT_S`."""
-    text = os.environ.get("HARWING_JOIN_TIMEOUT_S") or None
+def _seconds(variable: str, default: float, low: float, high: float) -> float:
+    text = os.environ.get(variable) or None
     if text is None:
-        return float(JOIN_TIMEOUT_S)
+        return float(default)
     try:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not 1 <= value <= 86400:
+    if not low <= value <= high:
         raise ValueError(
-            f"HARWING_JOIN_TIMEOUT_S = {shorten(text, 40)!r} is invalid: must be a number of "
-            "seconds in [1, 86400]"
+            f"{variable} = {shorten(text, 40)!r} is invalid: must be a number of seconds in "
+            f"[{low:g}, {high:g}]"
         )
     return value
+
+
+def join_timeout() -> float:
+    """``HARWING_JOIN_TIMEOUT_S`` (seconds, in [1, 86400]), else :data:`JOIN_TIMEOUT_S`."""
+    return _seconds("HARWING_JOIN_TIMEOUT_S", JOIN_TIMEOUT_S, 1, 86400)
+
+
+def heartbeat_timeout() -> int:
+    """``HARWING_HEARTBEAT_TIMEOUT_S`` (whole seconds, in [2, 86400]), else
+    :data:`HEARTBEAT_TIMEOUT_S`."""
+    value = _seconds("HARWING_HEARTBEAT_TIMEOUT_S", HEARTBEAT_TIMEOUT_S, 2, 86400)
+    if value != int(value):
+        raise ValueError(
+            f"HARWING_HEARTBEAT_TIMEOUT_S = {value:g} is invalid: must be a whole number of "
+            "seconds in [2, 86400]"
+        )
+    return int(value)
 
 
 def _agree(setup: DistributedSetup, timeout: float) -> None:
@@ -288,6 +313,7 @@ def initialize(coordinator=None, num_processes=None, process_id=None, *, auto=Fa
         jax.distributed.initialize()
         return DistributedSetup("auto", jax.process_count(), jax.process_index())
     timeout = join_timeout()
+    heartbeat = heartbeat_timeout()
     try:
         # JAX's own deadline later than the caller's watchdog (edges/cli/app.py), whose
         # one line comes first; JAX's ends the process natively.
@@ -296,6 +322,7 @@ def initialize(coordinator=None, num_processes=None, process_id=None, *, auto=Fa
             num_processes=setup.num_processes,
             process_id=setup.process_id,
             initialization_timeout=int(timeout) + 60,
+            heartbeat_timeout_seconds=heartbeat,
         )
     except Exception as e:  # noqa: BLE001 - jaxlib raises several types for one cause
         raise JoinFailed(

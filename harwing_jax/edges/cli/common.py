@@ -146,7 +146,8 @@ def add_parallel(p: argparse.ArgumentParser, what: str) -> None:
         help="several processes: process 0's address (or HARWING_COORDINATOR); with "
         "--num-processes and --process-id, every process takes its share of the members; "
         "each waits at most HARWING_JOIN_TIMEOUT_S seconds (default 120) for the others to "
-        "join, then exits 2",
+        "join, then exits 2; a partner silent for HARWING_HEARTBEAT_TIMEOUT_S seconds "
+        "(default 30) mid-run ends the others with exit 3",
     )
     p.add_argument(
         "--num-processes", type=int, help="several processes: how many (HARWING_NUM_PROCESSES)"

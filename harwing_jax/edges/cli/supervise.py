@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 
-__all__ = ["several_processes", "supervise"]
+__all__ = ["lost_processes", "several_processes", "supervise"]
 
 CHILD = "HARWING_SUPERVISED"
 """Set in the child's environment: it runs the command itself."""
@@ -25,6 +25,23 @@ CHILD = "HARWING_SUPERVISED"
 _NATIVE = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d\.\d+\s+\d+ [^\]]+\] ?(.*)$")
 """An absl/glog line: severity, date, time, thread, file:line]."""
 _TRACE = ("*** Check failure stack trace", "    @ ", "RPC: ", "Aborted")
+_PYTHON = ("[harwing]", "harwing", "Traceback")
+"""How the child's own stderr lines start: after a native line, lines that do not are its
+continuation (a multi-line absl message)."""
+_UNHEALTHY = re.compile(r"stopped sending heartbeats\):\s*([0-9][0-9,\s]*)")
+
+
+def lost_processes(native: str) -> str | None:
+    """Which process the coordination service's messages ``native`` say was lost, in
+    words: the ones that stopped sending heartbeats, or process 0 where the service itself
+    (which process 0 hosts) went away; None where they say neither."""
+    found = _UNHEALTHY.search(native)
+    if found:
+        ids = sorted({int(x) for x in re.findall(r"[0-9]+", found[1])})
+        return ("processes " if len(ids) > 1 else "process ") + ", ".join(map(str, ids))
+    if "leader task" in native or "coordination service has stopped" in native:
+        return "process 0 (the coordinator)"
+    return None
 
 
 def several_processes(argv: list[str]) -> bool:
@@ -40,6 +57,20 @@ def _command(argv: list[str]) -> str:
     return f"harwing {words[0]}" if words else "harwing"
 
 
+def _die_with_parent() -> None:
+    """In the child, before it runs: SIGKILL when this process ends. A supervisor killed
+    outright (SIGKILL, which it cannot pass on) would otherwise leave its child in the run,
+    its heartbeats still going, and the partners waiting on a process nobody watches.
+    Linux only (prctl); elsewhere the child outlives a killed supervisor."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux
+        pass
+
+
 def supervise(argv: list[str]) -> int:
     """Run ``harwing argv`` as a child and return its exit code (or the code of its
     native end)."""
@@ -49,15 +80,24 @@ def supervise(argv: list[str]) -> int:
         stderr=subprocess.PIPE,
         text=True,
         errors="replace",
+        preexec_fn=_die_with_parent,
     )
-    state = {"joined": False, "fatal": None}
+    state = {"joined": False, "fatal": None, "native": [], "inside": False}
 
     def relay():
         for line in child.stderr:
             native = _NATIVE.match(line)
-            if native or line.startswith(_TRACE) or (state["fatal"] and not line.strip()):
-                if native and native[1] == "F" and state["fatal"] is None:
+            if native:
+                state["inside"] = True
+                state["native"].append(native[2])
+                if native[1] == "F" and state["fatal"] is None:
                     state["fatal"] = native[2].strip().split(". ")[0]
+                continue
+            if state["inside"] and not line.startswith(_PYTHON):
+                state["native"].append(line)  # the rest of a multi-line native message
+                continue
+            state["inside"] = False
+            if line.startswith(_TRACE) or (state["fatal"] and not line.strip()):
                 continue
             if line.startswith("[harwing] process "):  # printed once the join succeeded
                 state["joined"] = True
@@ -81,9 +121,12 @@ def supervise(argv: list[str]) -> int:
     if code in (-signal.SIGABRT, 128 + signal.SIGABRT):
         why = state["fatal"] or "the coordination service ended it"
         if state["joined"]:
+            lost = lost_processes("".join(state["native"]))
+            who = f"{lost} of the run" if lost else "a partner process"
             print(
-                f"{_command(argv)}: a partner process stopped answering mid-run; this one "
-                f"was ended by JAX's coordination service ({why[:200]})",
+                f"{_command(argv)}: {who} stopped answering mid-run (no heartbeat within "
+                "HARWING_HEARTBEAT_TIMEOUT_S); this one was ended by JAX's coordination "
+                f"service ({why[:200]})",
                 file=sys.stderr,
             )
             return 3
