@@ -220,7 +220,8 @@ def test_a_marginal_verdict_is_decided_by_a_longer_run_and_does_not_change_with_
     short = timedomain.simulate(cfg, 10.0, "mr-on")
     start, end = short.growth_window_s
     assert 0 < short.growth_rate_per_s * (end - start) < timedomain.MARGINAL_CHANGE
-    assert short.verdict in ("decaying", "at rest") and "32 s run" in short.verdict_from
+    # held: it settles at a static offset with more energy than it started with
+    assert short.verdict in ("decaying", "at rest", "held") and "32 s run" in short.verdict_from
 
 
 def test_the_reproduce_stage_maps_and_tabulates_both_readings(monkeypatch, tmp_path):
@@ -357,6 +358,7 @@ def test_each_batch_is_announced_with_its_runs_and_estimated_solver_steps(monkey
             "status": np.full(n, int(Status.FOUND)),
             "windows": np.tile([0.0, options.duration], (n, 1)),
             "rest": np.zeros(n, bool),
+            "held": np.zeros(n, bool),
         }
 
     monkeypatch.setattr(Runner, "runs", fake_runs)

@@ -247,7 +247,8 @@ def test_loose_tolerances_whose_verdict_changes_when_tightened_are_reported(monk
         onset = 20.0 if options.rtol > timedomain.CHECKED_RTOL else 15.0
         rates = np.asarray(speeds) - onset
         window = np.broadcast_to([4.0, 8.0], rates.shape + (2,))
-        return rates, rates < 0, np.zeros(rates.shape, np.int32), window, rates == 0
+        zeros = np.zeros(rates.shape, np.int32)
+        return rates, rates < 0, zeros, window, rates == 0, zeros.astype(bool)
 
     monkeypatch.setattr(runner, "_growth_rates", fake)
     loose = load_config("hu-zhou-2007", None, ["simulation.rtol=1e-4", "simulation.atol=1e-6"])

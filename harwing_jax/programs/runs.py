@@ -24,6 +24,7 @@ from ..simulate import (
     decaying,
     growth_rate,
     growth_window,
+    held,
     replace_controller,
     run,
     run_energy,
@@ -142,13 +143,19 @@ def growth_rates(
     x0: Float[Array, "n m"],
     options: RunOptions,
 ) -> tuple[
-    Float[Array, " n"], Bool[Array, " n"], Int[Array, " n"], Float[Array, "n 2"], Bool[Array, " n"]
+    Float[Array, " n"],
+    Bool[Array, " n"],
+    Int[Array, " n"],
+    Float[Array, "n 2"],
+    Bool[Array, " n"],
+    Bool[Array, " n"],
 ]:
     """Energy growth rates (1/s) of runs at each speed from their own initial states
     (row i of ``x0`` at ``speeds[i]``), side by side; their verdicts
-    (:func:`harwing_jax.simulate.decaying`), statuses, growth windows (s) and whether each
-    has come to rest (:func:`harwing_jax.simulate.at_rest`). Only the energies of the runs
-    are kept (:func:`harwing_jax.simulate.run_energy`)."""
+    (:func:`harwing_jax.simulate.decaying`), statuses, growth windows (s), whether each
+    has come to rest (:func:`harwing_jax.simulate.at_rest`) and whether it decayed to a
+    static offset above its initial energy (:func:`harwing_jax.simulate.held`). Only the
+    energies of the runs are kept (:func:`harwing_jax.simulate.run_energy`)."""
     loop = build_loop(parameters, scheme, "modal")
     # The designs one speed at a time (LAPACK inside: see harwing_jax.services.batch on
     # jaxlib's CPU pool), then the runs side by side: their right-hand sides are matrix-
@@ -158,6 +165,13 @@ def growth_rates(
     def one(loop_u, u, x0_u):
         trace = run_energy(loop_u, u, x0_u, **_settings(options))
         window = jnp.stack(growth_window(trace))
-        return growth_rate(trace), decaying(trace), trace.status, window, at_rest(trace.energy)
+        return (
+            growth_rate(trace),
+            decaying(trace),
+            trace.status,
+            window,
+            at_rest(trace.energy),
+            held(trace),
+        )
 
     return jax.vmap(one)(loops, speeds, x0)

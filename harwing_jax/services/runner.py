@@ -243,14 +243,14 @@ class Runner:
                     "steps in the longest"
                 )
             more = self.runs(speeds[padded], x0[padded], longer)
-            for key in ("rates", "decays", "status", "windows", "rest"):
+            for key in ("rates", "decays", "status", "windows", "rest", "held"):
                 out[key][idx] = more[key][: idx.size]
         return out
 
     def runs(self, speeds, x0, options) -> dict[str, np.ndarray]:
         """One batched call from the given initial states, as it stands (no extension)."""
         check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
-        rates, decays, status, windows, rest = jax.device_get(
+        rates, decays, status, windows, rest, held = jax.device_get(
             _growth_rates(
                 self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(x0), options
             )
@@ -261,6 +261,7 @@ class Runner:
             "status": np.array(status),
             "windows": np.array(windows),
             "rest": np.array(rest),
+            "held": np.array(held),
         }
 
     def confirm(self, speeds, decays, sizes=None) -> None:

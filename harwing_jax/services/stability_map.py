@@ -70,6 +70,10 @@ class StabilityMap:
     failed, +inf where a run diverged too early to measure."""
     decaying: list
     """Rows x speeds: the verdict of each run (docs/conventions.md §8)."""
+    held: list
+    """Rows x speeds: whether the run decayed to a static offset with more energy than it
+    started with (:func:`harwing_jax.simulate.held`; the friction holding the aileron):
+    decaying, not flutter, although its energy rose."""
     initial_energy_j: list
     """Rows x speeds: the structural energy each run starts with, J."""
     boundary_m_s: list
@@ -95,6 +99,7 @@ class StabilityMap:
             "speeds_m_s": self.speeds_m_s,
             "growth_rate_per_s": finite(self.growth_rate_per_s),
             "decaying": self.decaying,
+            "held": self.held,
             "initial_energy_j": self.initial_energy_j,
             "boundary_m_s": self.boundary_m_s,
             "bracket_m_s": self.bracket_m_s,
@@ -200,6 +205,7 @@ def stability_map(
     )
     rates = grid["rates"].reshape(n_rows, n_speeds)
     decays = grid["decays"].reshape(n_rows, n_speeds)
+    holds = grid["held"].reshape(n_rows, n_speeds)
     ran = ~np.isnan(rates)
     if not ran.any():
         raise _all_failed(scheme.name, grid["status"], speeds, sizes, by)
@@ -262,6 +268,11 @@ def stability_map(
             boundary.append(None)
             bracket.append(None)
         kind, text = _outcome(first[i], decays[i], ran[i])
+        if holds[i].any():
+            text += (
+                "; held (decaying to a static offset above the initial energy, not "
+                f"flutter) at {_speeds_text(speeds[holds[i]])} m/s"
+            )
         if failed[i] and kind != "failed":
             text += "; the solver failed at " + ", ".join(f"{u:.4g}" for u in failed[i])
             text += " m/s, counted as not decaying"
@@ -275,6 +286,7 @@ def stability_map(
         speeds_m_s=speeds.tolist(),
         growth_rate_per_s=rates.tolist(),
         decaying=decays.tolist(),
+        held=holds.tolist(),
         initial_energy_j=grid["energies"].reshape(n_rows, n_speeds).tolist(),
         boundary_m_s=[None if b is None else float(b) for b in boundary],
         bracket_m_s=bracket,
@@ -282,6 +294,14 @@ def stability_map(
         outcome=outcome,
         runs=n_rows * n_speeds + refine_runs,
     )
+
+
+def _speeds_text(speeds) -> str:
+    """A list of speeds in words: contiguous runs of the grid as ranges."""
+    speeds = [float(u) for u in speeds]
+    if len(speeds) <= 3:
+        return ", ".join(f"{u:.4g}" for u in speeds)
+    return f"{len(speeds)} speeds from {speeds[0]:.4g} to {speeds[-1]:.4g}"
 
 
 def _outcome(first: int, decays: np.ndarray, ran: np.ndarray) -> tuple[str, str]:

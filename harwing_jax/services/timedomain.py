@@ -21,7 +21,7 @@ from ..budget import size_text
 from ..config import check_speed_range
 from ..params import Config
 from ..rules import float_vector
-from ..simulate import History, at_rest, decaying, growth_rate, growth_window
+from ..simulate import History, at_rest, decaying, growth_rate, growth_window, held
 from ..status import Status
 from .initial_condition import RESOLVED_AMPLITUDE, initial_condition, reference_speed
 from .prepare import (
@@ -96,7 +96,9 @@ class SimulationReport:
     """(start, end) s: the last half of the run, up to the stop for a diverged run."""
     verdict: str
     """"decaying", "at rest" (decaying: the energy no longer changes, whatever the sign of
-    a round-off growth rate), "not decaying" or "diverged" (docs/conventions.md §8)."""
+    a round-off growth rate), "held" (decaying, to a static offset with more energy than
+    the run started with: not flutter), "not decaying" or "diverged" (docs/conventions.md
+    §8)."""
     verdict_from: str
     """The run that gave the verdict: this one, or for a marginal run (its envelope moving
     by less than MARGINAL_CHANGE) the same run EXTENSION times longer."""
@@ -148,6 +150,8 @@ def _decided(runner: Runner, history: History, speed, x0, options, progress=None
     out = runner.runs(np.array([speed]), np.asarray(x0)[None], longer)
     if int(out["status"][0]) == int(Status.DIVERGED):
         verdict = "diverged"
+    elif out["held"][0]:
+        verdict = "held"
     elif out["rest"][0]:
         verdict = "at rest"
     else:
@@ -163,6 +167,8 @@ def _verdict(history: History) -> str:
         return "diverged"
     if not bool(decaying(history)):
         return "not decaying"
+    if bool(held(history)):
+        return "held"
     return "at rest" if bool(at_rest(history.energy)) else "decaying"
 
 

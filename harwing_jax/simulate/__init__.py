@@ -14,6 +14,7 @@ from .run import end_index as end_index
 from .run import energy_growth_rate as energy_growth_rate
 from .run import growth_rate as growth_rate
 from .run import growth_window as growth_window
+from .run import held as held
 from .run import replace_controller as replace_controller
 from .run import run as run
 from .run import run_energy as run_energy
