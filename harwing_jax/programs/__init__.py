@@ -27,6 +27,7 @@ _LAZY = {
     for name in (
         "RunOptions",
         "closed_loop_run",
+        "design_growth_rates",
         "growth_rates",
         "initial_state",
         "initial_states",

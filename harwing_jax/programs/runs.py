@@ -33,6 +33,7 @@ from ..simulate import (
 __all__ = [
     "RunOptions",
     "closed_loop_run",
+    "design_growth_rates",
     "growth_rates",
     "initial_state",
     "initial_states",
@@ -175,3 +176,27 @@ def growth_rates(
         )
 
     return jax.vmap(one)(loops, speeds, x0)
+
+
+def design_growth_rates(
+    parameters: Parameters,
+    scheme: AbstractScheme,
+    positions: Float[Array, "n n_dampers"],
+    lever_arms: Float[Array, " n"],
+    speeds: Float[Array, " n"],
+    x0: Float[Array, "n m"],
+    options: RunOptions,
+):
+    """:func:`growth_rates` with a design of its own for every member: run i has its
+    dampers at ``positions[i]`` (m) on the lever arm ``lever_arms[i]`` (m), at
+    ``speeds[i]`` from ``x0[i]``; the rest of ``parameters`` is shared. One compiled call
+    for many layouts at many speeds (the semi-active design search)."""
+
+    def one(p, r, u, x):
+        design = eqx.tree_at(
+            lambda q: (q.dampers.positions, q.dampers.lever_arm), parameters, (p, r)
+        )
+        out = growth_rates(design, scheme, u[None], x[None], options)
+        return jax.tree.map(lambda a: a[0], out)
+
+    return jax.vmap(one)(positions, lever_arms, speeds, x0)

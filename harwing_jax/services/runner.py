@@ -133,6 +133,7 @@ def check_run_memory(cfg: Config, scheme, options: RunOptions, members: int, sta
 
 
 _growth_rates = eqx.filter_jit(programs.growth_rates)
+_design_growth_rates = eqx.filter_jit(programs.design_growth_rates)
 _plant = eqx.filter_jit(programs.uncontrolled_plant)
 
 
@@ -180,7 +181,9 @@ class Runner:
     """(speeds, sizes) -> growth rates, verdicts, windows and initial energies of ``cfg``
     closed by ``scheme``: the initial condition and the settings resolved once, so that a
     bisection pays only for its runs. ``sizes`` (deg or J, default the configured size)
-    go with the speeds, member by member."""
+    go with the speeds, member by member, as do ``designs`` where given: (positions (n,
+    n_dampers) m, lever arms (n,) m), a layout of the dampers per run (the semi-active
+    design search); the initial states do not depend on them (the uncontrolled wing's)."""
 
     def __init__(self, cfg: Config, scheme, options: RunOptions, reference=None, progress=None):
         self.cfg, self.scheme, self.options = cfg, scheme, options
@@ -214,14 +217,16 @@ class Runner:
             self._motion[key] = float(np.abs(lam[np.argmax(lam.real)].imag)) if lam.size else 0.0
         return self._motion[key]
 
-    def __call__(self, speeds, sizes=None, tight: bool = False) -> dict[str, np.ndarray]:
+    def __call__(
+        self, speeds, sizes=None, tight: bool = False, designs=None
+    ) -> dict[str, np.ndarray]:
         speeds = float_vector("speeds", speeds, "m/s")
         for u in speeds:
             check_speed(float(u), "speeds")
         x0, e0 = self.initial.states(speeds, sizes)
         self.checked = self.checked or needs_check(self.cfg, x0)
         options = tighter(self.options) if tight else self.options
-        out = self.runs(speeds, x0, options)
+        out = self.runs(speeds, x0, options, designs)
         out["energies"] = e0
         out["extended"] = marginal(out)
         if out["extended"].any():
@@ -242,19 +247,28 @@ class Runner:
                     f"times longer ({longer.duration:g} s), about {np.max(steps):.2g} solver "
                     "steps in the longest"
                 )
-            more = self.runs(speeds[padded], x0[padded], longer)
+            more = self.runs(
+                speeds[padded],
+                x0[padded],
+                longer,
+                None if designs is None else tuple(np.asarray(d)[padded] for d in designs),
+            )
             for key in ("rates", "decays", "status", "windows", "rest", "held"):
                 out[key][idx] = more[key][: idx.size]
         return out
 
-    def runs(self, speeds, x0, options) -> dict[str, np.ndarray]:
+    def runs(self, speeds, x0, options, designs=None) -> dict[str, np.ndarray]:
         """One batched call from the given initial states, as it stands (no extension)."""
         check_run_memory(self.cfg, self.scheme, options, speeds.shape[0], states=False)
-        rates, decays, status, windows, rest, held = jax.device_get(
-            _growth_rates(
-                self.parameters, self.scheme, jnp.asarray(speeds), jnp.asarray(x0), options
+        speeds, x0 = jnp.asarray(speeds), jnp.asarray(x0)
+        if designs is None:
+            out = _growth_rates(self.parameters, self.scheme, speeds, x0, options)
+        else:
+            positions, levers = (jnp.asarray(d, dtype=jnp.float64) for d in designs)
+            out = _design_growth_rates(
+                self.parameters, self.scheme, positions, levers, speeds, x0, options
             )
-        )
+        rates, decays, status, windows, rest, held = jax.device_get(out)
         return {
             "rates": np.array(rates),
             "decays": np.array(decays),
@@ -264,12 +278,12 @@ class Runner:
             "held": np.array(held),
         }
 
-    def confirm(self, speeds, decays, sizes=None) -> None:
+    def confirm(self, speeds, decays, sizes=None, designs=None) -> None:
         """The convergence check of loose tolerances (CHECKED_RTOL): the verdicts at
         ``speeds`` rerun tighter must equal ``decays``."""
         if not self.checked:
             return
-        tight = self(speeds, sizes, tight=True)["decays"]
+        tight = self(speeds, sizes, tight=True, designs=designs)["decays"]
         changed = [u for u, a, b in zip(speeds, decays, tight, strict=True) if a != b]
         if changed:
             raise unresolved(self.cfg, ", ".join(f"{u:.4g}" for u in changed))

@@ -28,6 +28,7 @@ __all__ = [
     "MAX_SIZES",
     "OUTCOMES",
     "StabilityMap",
+    "check_designs",
     "check_sizes",
     "linear_flutter_speeds",
     "stability_map",
@@ -150,6 +151,7 @@ def stability_map(
     *,
     by: str = "aileron",
     chunk: int = CHUNK,
+    designs=None,
     progress=None,
 ) -> StabilityMap:
     """The growth rate of runs of ``cfg`` closed by ``control`` at every (size, speed)
@@ -165,7 +167,11 @@ def stability_map(
     failed raises NumericalFailure. ``chunk``: runs per batched call (a new value compiles
     anew). ``progress`` is told, before each batch (the grid, each refinement step), its
     runs and their estimated solver steps (:func:`.runner.estimated_steps`), and after
-    each batched call how far it got."""
+    each batched call how far it got.
+
+    ``designs``: (positions (rows, n_dampers) m, lever arms (rows,) m), a layout of the
+    dampers for each row in place of the configured one (:func:`check_designs`), so that
+    one map gives the boundaries of many layouts (the semi-active design search)."""
     scheme = resolve_scheme(cfg, control, linear=False)
     if by not in ("aileron", "energy"):
         raise ValueError(f"by = {by!r} is invalid: must be 'aileron' or 'energy'")
@@ -173,6 +179,8 @@ def stability_map(
     if not np.all(np.diff(speeds) > 0):
         raise ValueError("speeds: must increase")
     sizes = check_sizes(sizes, by)
+    if designs is not None:
+        designs = check_designs(cfg, designs, sizes.shape[0])
     options = run_options(cfg)
     n_rows, n_speeds = sizes.shape[0], speeds.shape[0]
     halvings = _halvings(speeds)
@@ -198,7 +206,13 @@ def stability_map(
     )
 
     started = time.perf_counter()
-    grid = _chunked(runner, speeds[col], sizes[row], chunk, say, f"{scheme.name}, grid")
+
+    def design(rows):
+        return None if designs is None else tuple(d[rows] for d in designs)
+
+    grid = _chunked(
+        runner, speeds[col], sizes[row], chunk, say, f"{scheme.name}, grid", design(row)
+    )
     say(
         f"stability-map: {scheme.name}, grid: {n_rows * n_speeds} runs done in "
         f"{time.perf_counter() - started:.0f} s"
@@ -238,7 +252,7 @@ def stability_map(
             f"{_work(bracket_work[rows], chunk, options)}"
         )
         started = time.perf_counter()
-        out = _chunked(runner, pts, sizes[rows], chunk, say, label)
+        out = _chunked(runner, pts, sizes[rows], chunk, say, label, design(rows))
         refine_runs += pts.shape[0]
         for j, i in enumerate(open_):
             p = pts[j * k : (j + 1) * k]
@@ -257,7 +271,8 @@ def stability_map(
     if live.size:
         ends = np.concatenate([lo[live], hi[live]])
         verdicts = np.concatenate([np.ones(live.size, bool), np.zeros(live.size, bool)])
-        runner.confirm(ends, verdicts, np.concatenate([sizes[live], sizes[live]]))
+        both = np.concatenate([live, live])
+        runner.confirm(ends, verdicts, sizes[both], design(both))
 
     boundary, bracket, reason, outcome = [], [], [], []
     for i in range(n_rows):
@@ -294,6 +309,35 @@ def stability_map(
         outcome=outcome,
         runs=n_rows * n_speeds + refine_runs,
     )
+
+
+def check_designs(cfg: Config, designs, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, lever arms) as float arrays of ``rows`` layouts, each position within
+    the span and each lever arm > 0; ValueError naming what is wrong otherwise."""
+    try:
+        positions, levers = designs
+    except (TypeError, ValueError):
+        raise ValueError("designs: give (positions, lever_arms)") from None
+    positions = np.asarray(positions, dtype=np.float64)
+    levers = np.asarray(levers, dtype=np.float64)
+    n_dampers = int(np.atleast_1d(np.asarray(cfg.dampers.positions)).shape[0])
+    if positions.shape != (rows, n_dampers) or levers.shape != (rows,):
+        raise ValueError(
+            f"designs: positions must be ({rows}, {n_dampers}) and lever arms ({rows},) "
+            f"for {rows} rows and {n_dampers} dampers; got {positions.shape} and "
+            f"{levers.shape}"
+        )
+    span = float(cfg.wing.semispan)
+    if not np.all(np.isfinite(positions) & (positions >= 0) & (positions <= span)):
+        raise ValueError(f"designs: every damper position must lie in [0, {span:g}] m")
+    if not np.all(np.isfinite(levers) & (levers > 0) & (levers <= 10)):
+        raise ValueError("designs: every lever arm must lie in (0, 10] m")
+    if int(cfg.model.n_aileron) < 2:
+        raise ValueError(
+            "designs: with model.n_aileron = 1 every damper station sees the same aileron "
+            "motion, so a layout changes nothing; set model.n_aileron >= 2"
+        )
+    return positions, levers
 
 
 def _speeds_text(speeds) -> str:
@@ -363,14 +407,17 @@ def _sized(cfg: Config, by: str) -> Config:
     return dataclasses.replace(cfg, simulation=sim)
 
 
-def _chunked(runner: Runner, speeds, sizes, chunk, say, label) -> dict[str, np.ndarray]:
+def _chunked(
+    runner: Runner, speeds, sizes, chunk, say, label, designs=None
+) -> dict[str, np.ndarray]:
     """``runner`` over members in chunks of ``chunk``, the last padded with its last
     member; ``say`` told after each chunk but the last (whose end the caller says)."""
     n = speeds.shape[0]
     parts = []
     for start in range(0, n, chunk):
         idx = np.minimum(np.arange(start, start + chunk), n - 1)
-        out = runner(speeds[idx], sizes[idx])
+        design = None if designs is None else tuple(d[idx] for d in designs)
+        out = runner(speeds[idx], sizes[idx], designs=design)
         parts.append({k: v[: min(chunk, n - start)] for k, v in out.items()})
         if start + chunk < n:
             say(f"stability-map: {label}: {start + chunk} of {n} runs done")
