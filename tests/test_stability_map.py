@@ -349,7 +349,7 @@ def test_each_batch_is_announced_with_its_runs_and_estimated_solver_steps(monkey
 
     events = []
 
-    def fake_runs(self, speeds, x0, options):
+    def fake_runs(self, speeds, x0, options, designs=None):
         events.append(("runs", speeds.shape[0]))
         n, decays = speeds.shape[0], speeds < 20.0
         return {

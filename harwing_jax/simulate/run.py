@@ -52,13 +52,8 @@ __all__ = [
 
 DIVERGED_ENERGY_RATIO = 1e2
 """A run whose kinetic energy at a sample instant passes this many times its initial
-structural energy is called diverged and stopped. The kinetic energy, not the structural
-energy, because a growing oscillation carries about half of its energy as kinetic energy
-while a static offset carries none once its transient has passed: with the aileron held
-by the dampers' friction at 31-33 m/s, the wing's static response to it took the
-structural energy to 104-109 times E(0) within 0.3 s and then settled at 4-58 times E(0),
-decaying (a test of its own, tests/test_held.py), while the kinetic energy peaked at
-21-36 times E(0)."""
+structural energy is diverged and stopped: a growing oscillation carries half its energy
+as kinetic energy, a static offset (a friction-held aileron, tests/test_held.py) none."""
 
 REST_RESOLUTION = 1e-12
 """A run whose structural energy varies over its last half by less than this fraction of
@@ -120,9 +115,8 @@ class History(eqx.Module):
     """0 when every segment succeeded, else the 1-based index of the first that failed
     (the solver's step limit or a non-finite state); the states after it are held."""
     diverged_segment: Int[Array, ""]
-    """0, or the 1-based index of the segment after which the structural energy exceeded
-    DIVERGED_ENERGY_RATIO times the initial structural energy; the run stops there
-    (states held), an unambiguous instability."""
+    """0, or the 1-based index of the segment after which the run diverged
+    (DIVERGED_ENERGY_RATIO); it stops there (states held), an unambiguous instability."""
 
     @property
     def status(self) -> Int[Array, ""]:
@@ -288,12 +282,10 @@ def _march(
     def energy_of(y):
         return 0.5 * y[0] @ W @ y[0]
 
-    M = loop.plant.structural_mass
-    qdot = loop.plant.qdot
+    M, qdot = loop.plant.structural_mass, loop.plant.qdot
 
     def kinetic_of(y):
-        v = y[0][qdot]
-        return 0.5 * v @ M @ v
+        return 0.5 * y[0][qdot] @ M @ y[0][qdot]
 
     ceiling = DIVERGED_ENERGY_RATIO * energy_of(y0)
     grid = jnp.arange(n_seg + 1) * dt
@@ -301,8 +293,7 @@ def _march(
     def diverged(t, y, args, **kwargs):
         # Once the oscillation at a sample instant has grown past any physical meaning the
         # run stops (its state held), so that a growing flutter cannot drive the step size
-        # of the stiff Bouc-Wen dynamics to zero and exhaust the step budget. Measured by
-        # the kinetic energy: a static offset (DIVERGED_ENERGY_RATIO) is not a divergence.
+        # of the stiff Bouc-Wen dynamics to zero and exhaust the step budget.
         return (_sample_index(t, dt) >= 0) & (kinetic_of(y) > ceiling)
 
     def save(t, y, args):
@@ -408,9 +399,7 @@ def at_rest(energy: Float[Array, " n"]) -> Bool[Array, ""]:
 
 def held(history: History | EnergyTrace) -> Bool[Array, ""]:
     """A decaying run (:func:`decaying`) that ends with more structural energy than it
-    started with: what grew is a static offset, not an oscillation (the dampers' friction
-    holding the aileron, the air loading the wing at that offset). Not flutter; it is
-    reported so that a rise in energy is not read as one."""
+    started with: a static offset grew (a friction-held aileron), not an oscillation."""
     end = end_index(history)
     return decaying(history) & (history.energy[end] > history.energy[0])
 
