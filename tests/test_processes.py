@@ -119,24 +119,20 @@ def test_a_signal_ends_the_wait_for_partners(number, code):
     assert len(lines) == 1 and "Traceback" not in lines[0], lines
 
 
-def test_a_bad_join_timeout_is_refused_naming_the_variable():
+@pytest.mark.parametrize(
+    ("variable", "words"),
+    [({"timeout": "abc"}, ("HARWING_JOIN_TIMEOUT_S",)),
+     ({"heartbeat": "1.5"}, ("HARWING_HEARTBEAT_TIMEOUT_S", "[2, 86400]"))],
+    ids=["join", "heartbeat"],
+)  # fmt: skip
+def test_a_bad_timeout_is_refused_naming_the_variable(variable, words):
     process = _start(
         "--coordinator", f"localhost:{_port()}", "--num-processes", "2", "--process-id", "0",
-        timeout="abc",
+        **variable,
     )  # fmt: skip
     code, out, lines = _finish(process)
     _one_clean_line(code, out, lines)
-    assert "HARWING_JOIN_TIMEOUT_S" in lines[0]
-
-
-def test_a_bad_heartbeat_timeout_is_refused_naming_the_variable():
-    process = _start(
-        "--coordinator", f"localhost:{_port()}", "--num-processes", "2", "--process-id", "0",
-        heartbeat="1.5",
-    )  # fmt: skip
-    code, out, lines = _finish(process)
-    _one_clean_line(code, out, lines)
-    assert "HARWING_HEARTBEAT_TIMEOUT_S" in lines[0] and "[2, 86400]" in lines[0]
+    assert all(w in lines[0] for w in words)
 
 
 @pytest.mark.parametrize("victim", [1, 0], ids=["a partner", "the coordinator"])

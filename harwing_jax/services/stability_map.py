@@ -341,7 +341,8 @@ def check_designs(cfg: Config, designs, rows: int) -> tuple[np.ndarray, np.ndarr
 
 
 def _speeds_text(speeds) -> str:
-    """A list of speeds in words: contiguous runs of the grid as ranges."""
+    """A list of speeds in words: up to three as they are, more as their count and
+    extremes."""
     speeds = [float(u) for u in speeds]
     if len(speeds) <= 3:
         return ", ".join(f"{u:.4g}" for u in speeds)
