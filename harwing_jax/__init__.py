@@ -63,7 +63,7 @@ _NAMES = {
     ),
     "services.calibration": ("calibrate",),
     "services.describing": ("describing_boundary",),
-    "services.design": ("optimize",),
+    "services.design": ("optimize", "semi_active_design"),
     "services.stability_map": ("stability_map",),
     "services.sweep": ("sweep",),
     "status": ("Status",),

@@ -27,6 +27,7 @@ _LAZY = {
     "VARIABLES": ("harwing_jax.design.space", "VARIABLES"),
     "DesignSpace": ("harwing_jax.design.space", "DesignSpace"),
     "project_budget": ("harwing_jax.design.space", "project_budget"),
+    "SemiActiveSpeed": ("harwing_jax.design.semi_active", "SemiActiveSpeed"),
     "Start": ("harwing_jax.design.starts", "Start"),
     "edge_starts": ("harwing_jax.design.starts", "edge_starts"),
     "latin_starts": ("harwing_jax.design.starts", "latin_starts"),

@@ -9,6 +9,7 @@ and steps, speed) and one entry in :data:`OBJECTIVES`; docs/design.md shows one.
 from __future__ import annotations
 
 from .objectives import AbstractObjective, FlutterMargin, FlutterSpeed, LyapunovEnergy
+from .semi_active import SemiActiveSpeed
 from .time_energy import TimeEnergy
 
 __all__ = ["OBJECTIVES", "OBJECTIVE_NAMES", "objective_named"]
@@ -18,6 +19,7 @@ OBJECTIVES: tuple[type[AbstractObjective], ...] = (
     FlutterMargin,
     LyapunovEnergy,
     TimeEnergy,
+    SemiActiveSpeed,
 )
 """Every objective of the interface; the first is the default."""
 

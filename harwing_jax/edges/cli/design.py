@@ -36,14 +36,20 @@ class _ObjectiveHelp(str):
 def add_parsers(sub) -> None:
     p = sub.add_parser(
         "optimize",
-        help="optimise the damper design (positions, sizes, lever arm) by exact gradients",
+        help="optimise the damper design (positions, sizes, lever arm) by exact gradients, "
+        "or the MR wing's boundary by a batched pattern search",
         description="An active-set SQP on exact gradients (BFGS curvature, bounds and the "
         "budget held exactly, a KKT test to stop) from the configured design, a Latin "
         "hypercube and the edges of the box (a damper alone, at the root or the tip), the "
         "best design then polished by moving or removing each damper; every start's best "
         "design is verified by a full flutter search. Problem (a): the objective under a "
         "total viscous-size budget; problem (b), --target-speed U: the least total size "
-        "with no flutter below U. Defaults follow the objective.",
+        "with no flutter below U. Defaults follow the objective. The semi-active-speed "
+        "objective (the hard-law boundary of MR dampers, which has no gradient) is searched "
+        "instead by a batched compass search over the positions and the lever arm from the "
+        "configured layout and the best cells of a (y1, y2) landscape, the winner verified "
+        "by its own bisection and compared with the configured layout at 3, 10 and 20 deg "
+        "and under the other initial mode (about 4 minutes for mr-on on 2 cores).",
     )
     add_common(p)
     p.add_argument(
@@ -108,25 +114,72 @@ def add_parsers(sub) -> None:
         "--method",
         default=None,
         action=Once,
-        choices=("sqp", "adam"),
-        help="sqp (active-set SQP with BFGS; the default) or adam (projected Adam; the "
-        "time-energy objective's only choice)",
+        choices=("sqp", "adam", "pattern"),
+        help="sqp (active-set SQP with BFGS; the default), adam (projected Adam; the "
+        "time-energy objective's only choice) or pattern (a batched compass search on "
+        "hard-law boundaries; semi-active-speed's only choice)",
     )
     p.add_argument(
         "--control",
         default=None,
         action=Once,
-        choices=("passive", "clipped"),
-        help="passive (viscous dampers; default) or clipped (MR dampers; time-energy, its "
-        "default)",
+        choices=("passive", "clipped", "mr-on", "mr-off"),
+        help="passive (viscous dampers; default), clipped (MR dampers; time-energy's "
+        "default), mr-on or mr-off (MR dampers at Vmax or 0 V; semi-active-speed, whose "
+        "default is mr-on)",
+    )
+    p.add_argument(
+        "--position-bounds",
+        nargs=2,
+        type=float,
+        metavar=("LO", "HI"),
+        default=None,
+        action=Once,
+        help="semi-active-speed: the span stations every damper may take, m (default the "
+        "whole span)",
+    )
+    p.add_argument(
+        "--lever-bounds",
+        nargs=2,
+        type=float,
+        metavar=("LO", "HI"),
+        default=None,
+        action=Once,
+        help="semi-active-speed: the box of the MR dampers' lever arm, m (default 0.1 0.3)",
+    )
+    p.add_argument(
+        "--landscape",
+        type=int,
+        default=None,
+        action=Once,
+        help="semi-active-speed: points per axis of the boundary's map over (y1, y2), "
+        "which also gives the starts (default 7 for two dampers; 0: none). The boundary "
+        "is taken at the configured initial condition (simulation.initial_aileron_deg, "
+        "default 10, or simulation.initial_energy; simulation.initial_mode)",
     )
     add_parallel(p, "starts")
+
+
+_SEMI_ACTIVE_FLAGS = {"position_bounds": "--position-bounds", "lever_bounds": "--lever-bounds",
+                      "landscape": "--landscape"}  # fmt: skip
+_GRADIENT_FLAGS = {"budget": "--budget", "target_speed": "--target-speed", "speed": "--speed"}
 
 
 def cmd_optimize(args) -> dict:
     from ...services.design import objective_map, optimize
 
+    semi_active = args.objective == "semi-active-speed"
+    unused = _GRADIENT_FLAGS if semi_active else _SEMI_ACTIVE_FLAGS
+    given = [flag for dest, flag in unused.items() if getattr(args, dest) is not None]
+    if semi_active and args.devices != 1:
+        given.append("--devices")
+    if given:
+        whom = "the semi-active-speed objective" if semi_active else "this objective"
+        use = "" if semi_active else " (they belong to --objective semi-active-speed)"
+        raise ValueError(f"{', '.join(given)}: {whom} has no use for them{use}")
     cfg = load(args)
+    if semi_active:
+        return _semi_active(args, cfg)
     rep = optimize(
         cfg,
         objective=args.objective or "flutter-speed",
@@ -165,6 +218,57 @@ def cmd_optimize(args) -> dict:
         arrays = rep.history.arrays()
         if grid is not None:
             arrays.update(map_y=grid[0], map_values=grid[2])
+        write(args.out, cfg, result, **arrays)
+    return result
+
+
+def _semi_active(args, cfg) -> dict:
+    from ...services.design import semi_active_design
+
+    if args.method not in (None, "pattern"):
+        raise ValueError(
+            f"--method {args.method}: the semi-active-speed objective is searched by "
+            "pattern (a batched compass search on hard-law boundaries)"
+        )
+    rep = semi_active_design(
+        cfg, control=args.control, variables=args.variables, position_bounds=args.position_bounds,
+        lever_bounds=args.lever_bounds, starts=args.starts, steps=args.steps,
+        seed=0 if args.seed is None else args.seed, landscape=args.landscape, progress=progress,
+    )  # fmt: skip
+    result = {"preset": cfg.name, **rep.to_dict()}
+
+    def layout(d):
+        where = ", ".join(f"{p:.3f}" for p in d["damper_positions_m"])
+        b = d["boundary_m_s"]
+        return f"({where}) m, lever arm {d['lever_arm_m']:.3f} m: " + (
+            f"{b:.2f} m/s" if b is not None else d["outcome"]
+        )
+
+    size = rep.initial_size
+    progress(
+        f"semi-active-speed, {rep.control} at {size['value']:g} {size['unit']}: paper "
+        f"{layout(rep.paper)} -> optimised {layout(rep.optimized)}"
+        f"{'' if rep.verified else ' (NOT confirmed by its own bisection)'}; "
+        f"{rep.layouts_evaluated} layouts, {rep.runs} runs in {rep.wall_time_s:.0f} s"
+    )
+    if "verdict" in rep.robustness:
+        progress(f"semi-active-speed: {rep.robustness['verdict']}")
+    if args.out:
+        import numpy as np
+
+        from ..plots_semi_active import save_semi_active_figures
+
+        figures = save_semi_active_figures(args.out, result)
+        result["figures"] = [f.name for f in figures]
+        arrays = {}
+        if rep.landscape:
+            arrays["landscape_y_m"] = np.asarray(rep.landscape["y_m"])
+            arrays["landscape_boundary_m_s"] = np.array(
+                [
+                    [np.nan if v is None else v for v in row]
+                    for row in rep.landscape["boundary_m_s"]
+                ]
+            )
         write(args.out, cfg, result, **arrays)
     return result
 

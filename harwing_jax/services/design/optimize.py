@@ -19,6 +19,7 @@ import jax
 import numpy as np
 
 from ...design import OptimizerSettings
+from ...design.registry import objective_named
 from ...params import Config
 from ...status import Status
 from ..api import flutter
@@ -27,6 +28,7 @@ from .budget import least_budget
 from .report import OptimizeHistory, OptimizeReport
 from .request import DesignRequest
 from .search import COLD, FLUTTER, Solved, solve, space_of
+from .semi_active import semi_active_design
 from .verify import design_config, design_result, host_design, start_result
 
 __all__ = ["optimize", "solve_request"]
@@ -110,7 +112,31 @@ def optimize(
     hypercube); ``edges`` the box's edges as starts and the best design polished (default:
     where ``starts`` > 1); ``steps`` most steps per start; ``method`` "sqp" or "adam";
     ``devices`` JAX devices the starts split over. See the module docstring for the two
-    problems."""
+    problems.
+
+    The ``semi-active-speed`` objective is a bisection of batched runs, not a program to
+    differentiate: it goes to :func:`.semi_active.semi_active_design` (which returns a
+    :class:`.semi_active_report.SemiActiveDesignReport` and takes the bounds of the search too),
+    with ``control``, ``variables``, ``starts``, ``steps``, ``seed`` and ``progress``; the
+    arguments it has no use for are refused."""
+    if getattr(objective_named(objective), "batched", False):
+        unused = dict(budget=budget, target_speed=target_speed, speed=speed, edges=edges,
+                      settings=settings)  # fmt: skip
+        given = [k for k, v in unused.items() if v is not None]
+        if method not in (None, "pattern"):
+            given.append("method")
+        if devices != 1:
+            given.append("devices")
+        if given:
+            raise ValueError(
+                f"{', '.join(given)}: the semi-active-speed objective has no use for "
+                f"{'it' if len(given) == 1 else 'them'} (a pattern search on the boundary of "
+                "the configured initial condition)"
+            )
+        return semi_active_design(
+            cfg, control=control, variables=variables, starts=starts, steps=steps, seed=seed,
+            progress=progress,
+        )  # fmt: skip
     request = DesignRequest.build(
         cfg, objective=objective, variables=variables, control=control, budget=budget,
         target_speed=target_speed, speed=speed, starts=starts, steps=steps, seed=seed,
