@@ -72,7 +72,8 @@ def reproduce_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     # 1 s runs keep the semi-active bisections short; the numbers of the full 8 s runs are
     # the README's, not this test's. The optimised-design stage is tested in
-    # tests/test_design.py and the map stage in tests/test_stability_map.py, where their
+    # tests/test_design.py, the map stage in tests/test_stability_map.py and the semi-active
+    # design in tests/test_semi_active_design.py, where their
     # compiled programs are already warm; the time-history figures are those of `simulate
     # --out` (tests/test_control_schemes.py). They are left out here to keep the suite
     # within its time.
@@ -82,6 +83,7 @@ def reproduce_run(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(reproduce, "_stage_design", lambda cfg, out, progress: ({}, [], ""))
         mp.setattr(reproduce, "_stage_maps", lambda cfg, out, progress: ({}, [], ""))
+        mp.setattr(reproduce, "_stage_semi_active", lambda cfg, out, progress: ({}, [], ""))
         mp.setattr(reproduce, "_stage_time_figures", lambda cfg, out: [])
         # 1 s runs are marginal by the rule of tests/test_stability_map.py far more often
         # than 8 s ones; its 4 s reruns would double this fixture (data/semi_active_pins.json)

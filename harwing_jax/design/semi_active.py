@@ -3,10 +3,11 @@ fits it: a batched compass (pattern) search on the hard-law boundary.
 
 Why no gradient. The boundary of a nonlinear scheme (clipped-optimal, MR dampers at 0 V or
 Vmax) is the lowest speed whose run stops decaying. Across it the run switches from
-decaying to running away: on the soft-aileron wing the growth rate jumps from -0.6 to
-+5.3 1/s within 0.03 m/s for several layouts, so "the speed where the growth rate is zero"
-has no derivative there, and a coarse map of the boundary over (y1, y2) has several local
-optima and cliffs of several m/s within 0.4 m of a damper's travel (docs/design.md). A
+decaying to running away: on the soft-aileron wing (MR Vmax, 10 deg) the growth rate
+jumps from -0.33 to +2.01 1/s across 0.06 m/s at the paper's layout and from -0.25 to
++3.15 1/s at the best layout of the positions, so "the speed where the growth rate is zero"
+has no derivative there; and a 7 x 7 map of the boundary over (y1, y2) jumps by up to 11 m/s
+between neighbouring cells 0.67 m apart (docs/design.md). A
 search that needs only comparisons of boundaries, each a bisection of hard-law runs, is
 what such a landscape allows; it costs many runs, so every iteration polls all starts'
 neighbours in one batched stability map (:func:`harwing_jax.services.stability_map`).

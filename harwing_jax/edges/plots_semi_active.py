@@ -29,7 +29,7 @@ def landscape_figure(result: dict) -> Figure:
     values = np.array(
         [[np.nan if v is None else v for v in row] for row in land["boundary_m_s"]], float
     )
-    fig = Figure(figsize=(6.4, 5.4))
+    fig = Figure(figsize=(6.4, 6.4))
     ax = fig.subplots()
     # a cell around each grid point, cut at the bounds: a table of bisections, not a surface
     edges = np.concatenate([y[:1], (y[1:] + y[:-1]) / 2, y[-1:]])
@@ -54,10 +54,11 @@ def landscape_figure(result: dict) -> Figure:
     ax.plot(*best, "*", color="gold", ms=14, mec="k", label="optimised layout")
     ax.set_xlabel("damper 1 position y1 (m)")
     ax.set_ylabel("damper 2 position y2 (m)")
-    ax.set_xlim(y[0], y[-1])
-    ax.set_ylim(y[0], y[-1])
+    pad = 0.04 * (y[-1] - y[0])  # markers on the bounds (a damper at the tip) stay whole
+    ax.set_xlim(y[0] - pad, y[-1] + pad)
+    ax.set_ylim(y[0] - pad, y[-1] + pad)
     ax.set_aspect("equal")
-    ax.legend(fontsize=6, loc="upper left", framealpha=0.8)
+    ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     size = result["initial_size"]
     ax.set_title(
         f"{result['control']} boundary at {size['value']:g} {size['unit']}, lever arm "
@@ -120,8 +121,13 @@ def histories_figure(speed: float, control: str, runs: dict) -> Figure:
     for (label, (t, energy, aileron, verdict)), colour in zip(
         runs.items(), ("tab:blue", "tab:red"), strict=False
     ):
+        if verdict == "diverged":  # the run stopped there; nothing after it was computed
+            verdict = f"diverged at {t[-1]:.2f} s (stopped)"
         top.semilogy(t, energy / energy[0], color=colour, lw=1.0, label=f"{label}: {verdict}")
         bottom.plot(t, np.rad2deg(aileron), color=colour, lw=0.8)
+        if verdict.startswith("diverged"):
+            top.plot(t[-1], energy[-1] / energy[0], "x", color=colour, ms=8)
+            bottom.plot(t[-1], np.rad2deg(aileron[-1]), "x", color=colour, ms=8)
     top.set_ylabel("structural energy / initial")
     top.grid(alpha=0.3)
     top.legend(fontsize=7)

@@ -24,6 +24,7 @@ from ..services.api import FlutterReport, flutter
 from ..services.calibration import calibrate
 from ..services.sweep import sweep
 from .io import write_run, write_text
+from .reproduce_semi_active import DESIGN_WING, soft_wing
 
 __all__ = ["PAPER", "reproduce", "summary_text"]
 
@@ -76,6 +77,12 @@ def _stage_maps(cfg: Config, out: pathlib.Path, progress):
     from .reproduce_maps import stage_maps
 
     return stage_maps(cfg, out, progress)
+
+
+def _stage_semi_active(cfg: Config, out: pathlib.Path, progress):
+    from .reproduce_semi_active import stage_semi_active
+
+    return stage_semi_active(cfg, out, progress)
 
 
 def _stage_paper(cfg: Config, literal: Config):
@@ -255,11 +262,6 @@ def _stage_time_figures(cfg: Config, out: pathlib.Path):
     return figs
 
 
-DESIGN_WING = {"n_aileron": 3, "aileron_stiffness": 14.0}
-"""The soft, flexible aileron on which damper positions matter (README, "Damper design"):
-with the paper's single aileron shape every station sees the same motion."""
-
-
 def _stage_design(cfg: Config, out: pathlib.Path, progress):
     """The optimised passive design against the paper's layout, same total size."""
     from ..services.design import objective_map, optimize
@@ -267,11 +269,7 @@ def _stage_design(cfg: Config, out: pathlib.Path, progress):
 
     if cfg.dampers.n_dampers != 2:
         return {"skipped": "the optimised-design section needs two dampers"}, [], ""
-    soft = dataclasses.replace(
-        cfg,
-        model=dataclasses.replace(cfg.model, n_aileron=DESIGN_WING["n_aileron"]),
-        wing=dataclasses.replace(cfg.wing, aileron_stiffness=DESIGN_WING["aileron_stiffness"]),
-    )
+    soft = soft_wing(cfg)
     rep = optimize(soft, progress=progress)
     result = rep.to_dict()
     grid = objective_map(soft, rep)
@@ -371,6 +369,10 @@ def reproduce(
     design, design_figs, design_text = _stage_design(cfg, out, progress)
     results["design"] = design
     figs += design_figs
+    progress("MR dampers placed for the semi-active boundary (soft flexible aileron)")
+    semi, semi_figs, semi_text = _stage_semi_active(cfg, out, progress)
+    results["semi_active_design"] = semi
+    figs += semi_figs
     cal = results["calibration"]
     report = [
         "# harwing reproduce",
@@ -385,6 +387,7 @@ def reproduce(
         "",
         map_text,
         design_text,
+        semi_text,
         "Figures: " + ", ".join(str(p.relative_to(out)) for p in figs),
         "",
     ]

@@ -1,0 +1,126 @@
+"""The semi-active design stage of ``harwing reproduce``: the MR dampers placed for the
+hard-law boundary of MR Vmax and clipped-optimal on the soft, flexible aileron, the paper
+layout against the optimised one (boundaries, robustness, the landscape) and the runs at a
+speed between the two boundaries, where one layout decays and the other does not."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import numpy as np
+
+from ..params import Config
+
+__all__ = ["DESIGN_WING", "SCHEMES", "SEARCH", "soft_wing", "stage_semi_active"]
+
+SCHEMES = ("mr-on", "clipped")
+"""MR dampers at Vmax, and Dyke's clipped-optimal law."""
+
+SEARCH = {"landscape": 5, "starts": 3, "steps": 12}
+"""Smaller than ``harwing optimize``'s defaults (7, 4, 30), so that the stage fits the
+report's time: a 5 x 5 landscape (15 layouts), three starts, at most 12 iterations."""
+
+
+DESIGN_WING = {"n_aileron": 3, "aileron_stiffness": 14.0}
+"""The soft, flexible aileron on which damper positions matter (README, "Damper design"):
+with the paper's single aileron shape every station sees the same motion."""
+
+
+def soft_wing(cfg: Config) -> Config:
+    """``cfg`` on the soft, flexible aileron of DESIGN_WING."""
+    return dataclasses.replace(
+        cfg,
+        model=dataclasses.replace(cfg.model, n_aileron=DESIGN_WING["n_aileron"]),
+        wing=dataclasses.replace(cfg.wing, aileron_stiffness=DESIGN_WING["aileron_stiffness"]),
+    )
+
+
+def _with_layout(cfg: Config, d: dict) -> Config:
+    dampers = dataclasses.replace(
+        cfg.dampers,
+        positions=tuple(d["damper_positions_m"]),
+        lever_arm=float(d["lever_arm_m"]),
+    )
+    return dataclasses.replace(cfg, dampers=dampers)
+
+
+def _layout_cell(d: dict) -> str:
+    where = ", ".join(f"{p:.3f}" for p in d["damper_positions_m"])
+    return f"({where}) m, {d['lever_arm_m']:.3f} m"
+
+
+def _speed_cell(b, outcome: str, speeds) -> str:
+    if b is not None:
+        return f"{b:.2f}"
+    if outcome == "stable everywhere":
+        return f"none to {speeds[-1]:.1f}"
+    if outcome.startswith("unstable"):
+        return f"below {speeds[0]:.2f}"
+    return outcome
+
+
+def stage_semi_active(cfg: Config, out: pathlib.Path, progress):
+    """(results, figures, markdown) of the semi-active design for each of SCHEMES."""
+    from ..services.design import semi_active_design
+    from ..services.timedomain import simulate
+    from ..simulate import end_index
+    from .io import write_figure
+    from .plots_semi_active import histories_figure, save_semi_active_figures
+
+    if cfg.dampers.n_dampers != 2:
+        return {"skipped": "the semi-active design section needs two dampers"}, [], ""
+    soft = soft_wing(cfg)
+    results, figs = {}, []
+    lines = [
+        "## Dampers placed for the semi-active boundary",
+        "",
+        "MR dampers on the soft, flexible aileron, placed (and their lever arm sized within "
+        "[0.1, 0.3] m) to raise the hard-law stability boundary at "
+        f"{soft.simulation.initial_aileron_deg:g} deg by a batched compass search "
+        f"(landscape {SEARCH['landscape']} x {SEARCH['landscape']}, {SEARCH['starts']} starts, "
+        f"at most {SEARCH['steps']} iterations). Boundaries in m/s.",
+        "",
+        "| scheme | layout | positions, lever arm | 3 deg | 10 deg | 20 deg | 10 deg, the "
+        "other initial mode |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in SCHEMES:
+        progress(f"semi-active design for {name}")
+        rep = semi_active_design(soft, control=name, progress=progress, **SEARCH)
+        result = rep.to_dict()
+        figs += save_semi_active_figures(out / f"semi_active_{name}", result)
+        rob = rep.robustness
+        for which in ("paper", "optimized"):
+            d = result[which]
+            speeds = result["speeds_m_s"]
+            cells = " | ".join(
+                _speed_cell(b, o, speeds)
+                for b, o in zip(rob["boundary_m_s"][which], rob["outcome"][which], strict=True)
+            )
+            other = _speed_cell(
+                rob["other_mode_boundary_m_s"][which], rob["other_mode_outcome"][which], speeds
+            )
+            lines.append(f"| {name} | {which} | {_layout_cell(d)} | {cells} | {other} |")
+        a, b = rep.paper["boundary_m_s"], rep.optimized["boundary_m_s"]
+        if a is not None and b is not None and b > a:
+            speed = 0.5 * (a + b)  # between the boundaries: one layout decays, one does not
+            runs = {}
+            for which, label in (("paper", "paper layout"), ("optimized", "optimised layout")):
+                r = simulate(_with_layout(soft, result[which]), speed, name)
+                h = r.history
+                end = int(end_index(h)) + 1  # a diverged run's held states are not drawn
+                runs[label] = (np.asarray(h.t)[:end], np.asarray(h.energy)[:end],
+                               np.asarray(h.tip[:end, 2]), r.verdict)  # fmt: skip
+                result[f"{which}_at_{speed:.3f}_m_s"] = r.verdict
+            figs.append(
+                write_figure(
+                    out / f"semi_active_{name}" / "histories.png",
+                    histories_figure(speed, name, runs),
+                )
+            )
+            result["between_speed_m_s"] = speed
+        result["verdict"] = rob.get("verdict")
+        results[name] = result
+    lines += [""] + [f"- {name}: {results[name]['verdict']}." for name in SCHEMES] + [""]
+    return results, figs, "\n".join(lines) + "\n"
