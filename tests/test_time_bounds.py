@@ -228,6 +228,9 @@ def _cfg_with_mass(cfg, m):
             jnp.array([10.0, 11.0])
         ),
         lambda cfg: jax.jit(lambda m: batch.with_value(cfg, "wing.mass", m))(2.0),
+        # constant inputs: nothing traced comes in, but the call runs inside a trace
+        lambda cfg: jax.jit(lambda: hw.flutter(cfg).flutter_speed_m_s)(),
+        lambda cfg: jax.jit(lambda: timedomain.simulate(cfg, 10.0).growth_rate_per_s)(),
     ],
 )
 def test_configuration_level_calls_refuse_transformations_and_name_the_programs(transform):

@@ -103,10 +103,13 @@ def write_npz(path, **arrays) -> pathlib.Path:
 
 
 def write_run(out, result: dict, config_toml: str, **arrays) -> None:
-    """The standard contents of an ``--out`` directory: result.json, the resolved
-    configuration as config.toml and, when given, the arrays as arrays.npz."""
+    """The standard contents of an ``--out`` directory: result.json (with the version of
+    harwing that wrote it), the resolved configuration as config.toml and, when given, the
+    arrays as arrays.npz."""
+    from .. import __version__
+
     out = pathlib.Path(out)
-    write_json(out / "result.json", result)
+    write_json(out / "result.json", {"harwing_version": __version__, **result})
     write_text(out / "config.toml", config_toml)
     if arrays:
         write_npz(out / "arrays.npz", **arrays)

@@ -3,7 +3,13 @@ once and handed to the pure programs of :mod:`harwing_jax.programs`; reports in 
 numbers.
 
 Each service is imported on first use (PEP 562), so that a flutter call does not load the
-time domain or the optimisers."""
+time domain or the optimisers. Importing it turns on the persistent compilation cache
+(:func:`.resources.enable_compilation_cache`; ``HARWING_NO_CACHE=1`` keeps it off), so that
+the Python API, like the command line, compiles a program once and not in every session."""
+
+from .resources import enable_compilation_cache as _enable_compilation_cache
+
+_enable_compilation_cache(keep_users=True)
 
 _LAZY = {
     name: (f"harwing_jax.services.{name}", None)

@@ -56,7 +56,12 @@ def host_only(call):
     @functools.wraps(call)
     def checked(*args, **kwargs):
         leaves = jax.tree_util.tree_leaves((args, kwargs))
-        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        # A traced input, or a call inside a trace with constant inputs (jax.jit over a
+        # function that closes over the configuration), where an array made here is a
+        # tracer too and reading it as a number would fail deep inside.
+        if any(isinstance(x, jax.core.Tracer) for x in leaves) or isinstance(
+            jax.numpy.zeros(()), jax.core.Tracer
+        ):
             raise TypeError(
                 f"harwing_jax.{call.__name__} takes and returns host values and carries no "
                 "gradient, so it cannot run under jax.jit, grad or vmap; transform the pure "

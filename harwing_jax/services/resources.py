@@ -7,7 +7,10 @@ failure after minutes of work. The limit and the refusal are
 
 The persistent compilation cache (``enable_compilation_cache``) keeps XLA's compiled programs
 between runs, in ``$HARWING_CACHE_DIR`` or else ``$XDG_CACHE_HOME/harwing_jax`` (by default
-``~/.cache/harwing_jax``); ``HARWING_NO_CACHE=1`` turns it off.
+``~/.cache/harwing_jax``); ``HARWING_NO_CACHE=1`` turns it off. The command line turns it
+on; so does the Python API, when :mod:`harwing_jax.services` is first imported (a cache
+directory the user gave JAX is kept): the README's first snippet then compiles once, not
+on every run.
 """
 
 from __future__ import annotations
@@ -105,11 +108,15 @@ def cache_dir() -> pathlib.Path | None:
     return pathlib.Path(base) / "harwing_jax"
 
 
-def enable_compilation_cache() -> pathlib.Path | None:
+def enable_compilation_cache(keep_users: bool = False) -> pathlib.Path | None:
     """Switch on JAX's persistent compilation cache (see the module docstring); a cache
-    directory that cannot be created leaves caching off rather than failing the run."""
+    directory that cannot be created leaves caching off rather than failing the run.
+    ``keep_users``: leave a cache directory the user set in JAX already as it is (the
+    Python API; the command line always uses its own)."""
     import jax
 
+    if keep_users and jax.config.jax_compilation_cache_dir:
+        return pathlib.Path(jax.config.jax_compilation_cache_dir)
     path = cache_dir()
     if path is None:
         return None

@@ -29,6 +29,7 @@ from .common import (
     Parser,
     check_environment,
     exit_code,
+    process_seconds,
     progress,
     with_flags,
 )
@@ -39,12 +40,14 @@ EXIT_TERMINATED = 128 + signal.SIGTERM  # 143, as a shell reports a process ende
 
 
 def build_parser() -> Parser:
+    from ... import __version__
     from ...control import SCHEME_NAMES
 
     parser = Parser(
         prog="harwing",
         description="Flutter of a high-aspect-ratio wing with aileron and hinge dampers.",
     )
+    parser.add_argument("--version", action="version", version=f"harwing {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     analyses.add_parsers(sub, SCHEME_NAMES)
     runs.add_parsers(sub, SCHEME_NAMES)
@@ -313,11 +316,18 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "out", None):
         progress(f"wrote {args.out}")
     result = jsonable(result)
-    if args.json:
+    if args.json:  # what result.json holds (..io.write_run), the version first
+        from ... import __version__
+
+        if isinstance(result, dict):
+            result = {"harwing_version": __version__, **result}
         print(json.dumps(result))
     else:
         print(_human(args.command, result))
-    progress(f"done in {time.perf_counter() - t0:.1f} s")
+    # From the process's start, the imports included, where this is the process's command
+    # line; from main's start where main is called with arguments (tests, a Python host).
+    since_start = process_seconds() if argv is None else None
+    progress(f"done in {time.perf_counter() - t0 if since_start is None else since_start:.1f} s")
     return 0
 
 

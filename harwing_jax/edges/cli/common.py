@@ -28,6 +28,7 @@ __all__ = [
     "EXIT_NUMERICAL",
     "EXPECTED_ERRORS",
     "FLAGS",
+    "process_seconds",
     "MAX_CPU_DEVICES",
     "Once",
     "Parser",
@@ -222,6 +223,21 @@ def load(args):
         if value is not None:
             sets.append(f"{key}={value!r}")
     return load_config(args.preset, args.config, sets)
+
+
+def process_seconds() -> float | None:
+    """Seconds since this process started (Linux: its start in /proc/self/stat against the
+    time since boot), so that "done in" counts the interpreter and the imports too; None
+    where the system does not say."""
+    try:
+        with open("/proc/self/stat") as f:
+            # the command name (field 2) may hold spaces; the fields after it do not
+            fields = f.read().rsplit(")", 1)[1].split()
+        start = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22, clock ticks
+        with open("/proc/uptime") as f:
+            return max(float(f.read().split()[0]) - start, 0.0)
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def progress(msg: str) -> None:

@@ -1,0 +1,71 @@
+"""What every output says about where it came from: ``harwing --version``, the version in
+every result.json, a "done in" that counts from the process's start, and the compilation
+cache that the Python API turns on as the command line does."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import harwing_jax
+from harwing_jax.edges.cli.common import process_seconds
+
+from helpers import harwing
+
+
+def test_version_flag_prints_the_package_version():
+    run = harwing("--version")
+    assert run.code == 0, run
+    assert run.out.strip() == f"harwing {harwing_jax.__version__}"
+
+
+def test_every_result_json_names_the_version(tmp_path):
+    out = tmp_path / "out"
+    run = harwing("flutter", "--out", str(out))
+    assert run.code == 0, run
+    result = json.loads((out / "result.json").read_text())
+    assert result["harwing_version"] == harwing_jax.__version__
+
+
+def test_process_seconds_counts_from_the_process_start():
+    # independently: ps's elapsed time of this process, whole seconds
+    ps = subprocess.run(
+        ["ps", "-o", "etimes=", "-p", str(os.getpid())], capture_output=True, text=True
+    )
+    ours = process_seconds()
+    assert ours is not None
+    if ps.returncode == 0 and ps.stdout.strip():
+        assert abs(ours - float(ps.stdout)) <= 2.0, (ours, ps.stdout)
+    before = process_seconds()
+    time.sleep(0.2)
+    assert process_seconds() - before >= 0.15
+
+
+def test_done_in_counts_from_the_process_start(monkeypatch, capsys):
+    """The console script (main on sys.argv) reports the process's age, imports included;
+    main called with arguments (a Python host, these tests) reports its own time."""
+    from harwing_jax.edges.cli import app
+
+    monkeypatch.setattr(app, "process_seconds", lambda: 1234.5)
+    monkeypatch.setattr(sys, "argv", ["harwing", "flutter", "--json"])
+    assert app.main() == 0
+    assert "done in 1234.5 s" in capsys.readouterr().err
+    run = harwing("flutter", "--json")
+    assert run.code == 0 and "done in 1234.5 s" not in run.err, run
+
+
+def _cache_dir_after_import(env: dict) -> str:
+    code = "import harwing_jax.services, jax; print(jax.config.jax_compilation_cache_dir)"
+    run = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    )
+    return run.stdout.strip()
+
+
+def test_the_python_api_turns_the_compilation_cache_on_unless_told_not_to(tmp_path):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("HARWING_")}
+    assert _cache_dir_after_import({**env, "HARWING_CACHE_DIR": str(tmp_path)}) == str(tmp_path)
+    assert _cache_dir_after_import({**env, "HARWING_NO_CACHE": "1"}) == "None"
