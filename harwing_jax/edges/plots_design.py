@@ -38,8 +38,10 @@ def history_figure(
 
 
 def layout_figure(semispan: float, initial: dict, optimized: dict, *, title: str = ""):
-    """The damper stations on the span, marker area proportional to the viscous size."""
-    fig = Figure(figsize=(6.4, 2.6))
+    """The damper stations on the span, marker area proportional to the viscous size; a
+    damper the design does not need (``damper_needed`` false: a size below NEGLIGIBLE_SIZE
+    of the total) is drawn as an open cross, labelled "not needed"."""
+    fig = Figure(figsize=(6.4, 2.8))
     ax = fig.subplots()
     ax.axhline(0, color="0.5", lw=6, alpha=0.25, solid_capstyle="butt")
     biggest = max(max(initial["viscous_size"] or [1.0]), max(optimized["viscous_size"] or [1.0]))
@@ -47,22 +49,28 @@ def layout_figure(semispan: float, initial: dict, optimized: dict, *, title: str
         (0.5, initial, "tab:gray", "configured"),
         (-0.5, optimized, "tab:red", "optimised"),
     ):
-        y = np.asarray(design["damper_positions_m"])
-        c = np.asarray(design["viscous_size"])
-        ax.scatter(y, np.full_like(y, row), s=20 + 400 * c / biggest, color=colour, alpha=0.7)
-        for yy, cc in zip(y, c):
-            ax.annotate(
-                f"{cc:.2f}",
-                (yy, row),
-                textcoords="offset points",
-                xytext=(0, 9),
-                ha="center",
-                fontsize=7,
-            )
+        y = np.asarray(design["damper_positions_m"], float)
+        c = np.asarray(design["viscous_size"], float)
+        needed = np.asarray(design.get("damper_needed", [True] * len(c)), bool)
+        # dampers at one station (within 1 mm) are one marker of their total size
+        stations = {}
+        for yy, cc, need in zip(y, c, needed, strict=True):
+            stations.setdefault(round(float(yy), 3), []).append((cc, need))
+        for yy, parts in stations.items():
+            sizes = [cc for cc, need in parts if need]
+            if sizes:
+                ax.scatter([yy], [row], s=20 + 400 * sum(sizes) / biggest, color=colour,
+                           alpha=0.7)  # fmt: skip
+                text = " + ".join(f"{cc:.2f}" for cc in sizes)
+            else:
+                ax.scatter([yy], [row], marker="x", color=colour, s=30)
+                text = "not needed"
+            ax.annotate(text, (yy, row), textcoords="offset points", xytext=(0, 9),
+                        ha="center", fontsize=7)  # fmt: skip
         speed = design.get("flutter_speed_m_s")
         tail = f", flutter {speed:.2f} m/s" if speed else ""
-        ax.text(-0.02 * semispan, row, f"{label}{tail}", ha="right", va="center", fontsize=8)
-    ax.set_xlim(-0.55 * semispan, 1.05 * semispan)
+        ax.text(0.0, row + 0.38, f"{label}{tail}", ha="left", va="center", fontsize=8)
+    ax.set_xlim(-0.05 * semispan, 1.05 * semispan)
     ax.set_ylim(-1.2, 1.2)
     ax.set_yticks([])
     ax.set_xlabel(f"span station y (m); root at 0, tip at {semispan:.3g} m")

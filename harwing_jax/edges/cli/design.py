@@ -199,10 +199,7 @@ def cmd_optimize(args) -> dict:
     gained = (rep.optimized.flutter_speed_m_s, rep.initial.flutter_speed_m_s)
     if None not in gained:
         result["flutter_speed_gain_m_s"] = gained[0] - gained[1]
-    progress(
-        f"{rep.objective}: {rep.initial.objective} -> {rep.optimized.objective} "
-        f"{rep.objective_unit}; flutter speed {gained[1]} -> {gained[0]} m/s".replace("  ", " ")
-    )
+    progress(_summary(rep))
     if args.out:
         from ..plots_design import save_design_figures
 
@@ -220,6 +217,27 @@ def cmd_optimize(args) -> dict:
             arrays.update(map_y=grid[0], map_values=grid[2])
         write(args.out, cfg, result, **arrays)
     return result
+
+
+def _number(v, unit: str = "") -> str:
+    return "none" if v is None else f"{v:.6g}{' ' + unit if unit else ''}"
+
+
+def _summary(rep) -> str:
+    """One line: the objective from the configured to the optimised design, the flutter
+    speed where it is another number, and the dampers the optimum does not need."""
+    line = (
+        f"{rep.objective}: {_number(rep.initial.objective, rep.objective_unit)} -> "
+        f"{_number(rep.optimized.objective, rep.objective_unit)}"
+    )
+    speeds = (rep.initial.flutter_speed_m_s, rep.optimized.flutter_speed_m_s)
+    if rep.objective != "flutter-speed" and speeds != (None, None):
+        line += f"; flutter speed {_number(speeds[0], 'm/s')} -> {_number(speeds[1], 'm/s')}"
+    unneeded = [i + 1 for i, need in enumerate(rep.optimized.damper_needed) if not need]
+    if unneeded and "viscous_size" in rep.variables:
+        which = ", ".join(str(i) for i in unneeded)
+        line += f"; damper {which} not needed (size below 0.1 % of the total)"
+    return line
 
 
 def _semi_active(args, cfg) -> dict:

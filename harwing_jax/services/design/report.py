@@ -9,7 +9,12 @@ import numpy as np
 
 from ...status import Status
 
-__all__ = ["DesignResult", "OptimizeHistory", "OptimizeReport", "StartResult"]
+__all__ = ["NEGLIGIBLE_SIZE", "DesignResult", "OptimizeHistory", "OptimizeReport", "StartResult"]
+
+NEGLIGIBLE_SIZE = 1e-3
+"""A damper whose viscous size is below this fraction of the design's total is reported as
+not needed (``damper_needed``) and not drawn: an optimiser that drives a size to its bound
+of zero, or to within round-off of it, has removed that damper."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,8 +28,14 @@ class DesignResult:
     flutter_reason: str
     objective: float | None
 
+    @property
+    def damper_needed(self) -> list[bool]:
+        sizes = np.asarray(self.viscous_size, float)
+        total = float(np.sum(sizes))
+        return [bool(total > 0 and c > NEGLIGIBLE_SIZE * total) for c in sizes]
+
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return {**dataclasses.asdict(self), "damper_needed": self.damper_needed}
 
 
 @dataclasses.dataclass(frozen=True)
