@@ -33,6 +33,7 @@ from .common import (
     progress,
     with_flags,
 )
+from .human import human
 
 __all__ = ["COMMANDS", "build_parser", "entry", "main"]
 
@@ -64,22 +65,6 @@ COMMANDS = {
     **design.COMMANDS,
     **jobs.COMMANDS,
 }
-
-
-def _human(command: str, result: dict) -> str:
-    """A result for a person: the reproduction table, or one ``key: value`` per line."""
-    if command == "reproduce":
-        from ..reproduce import summary_text
-
-        return summary_text(result)
-    lines = []
-    for k, v in result.items():
-        if isinstance(v, dict):
-            lines.append(f"{k}:")
-            lines.extend(f"  {kk}: {vv}" for kk, vv in v.items())
-        else:
-            lines.append(f"{k}: {v}")
-    return "\n".join(lines)
 
 
 def _run(args) -> dict:
@@ -323,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
             result = {"harwing_version": __version__, **result}
         print(json.dumps(result))
     else:
-        print(_human(args.command, result))
+        print(human(args.command, result))
     # From the process's start, the imports included, where this is the process's command
     # line; from main's start where main is called with arguments (tests, a Python host).
     since_start = process_seconds() if argv is None else None
