@@ -17,6 +17,7 @@ import sys
 import numpy as np
 import pytest
 
+import harwing_jax
 from harwing_jax import presets
 from harwing_jax.config import flat_float_keys, get_value, load_config, to_toml
 from harwing_jax.services import api
@@ -81,9 +82,9 @@ def reproduce_run(tmp_path_factory):
     from harwing_jax.services import runner
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(reproduce, "_stage_design", lambda cfg, out, progress: ({}, [], ""))
-        mp.setattr(reproduce, "_stage_maps", lambda cfg, out, progress: ({}, [], ""))
-        mp.setattr(reproduce, "_stage_semi_active", lambda cfg, out, progress: ({}, [], ""))
+        mp.setattr(reproduce, "_stage_design", lambda *args: ({}, [], ""))
+        mp.setattr(reproduce, "_stage_maps", lambda *args: ({}, [], ""))
+        mp.setattr(reproduce, "_stage_semi_active", lambda *args: ({}, [], ""))
         mp.setattr(reproduce, "_stage_time_figures", lambda cfg, out: [])
         # 1 s runs are marginal by the rule of tests/test_stability_map.py far more often
         # than 8 s ones; its 4 s reruns would double this fixture (data/semi_active_pins.json)
@@ -303,6 +304,86 @@ def test_reproduce_report(reproduce_run):
     assert "12.5" in references
     assert "0.753" in references
     assert all(len(row) == len(rows[0]) for row in rows)
+    # every figure embedded under a numbered caption, the paper's figure named where it has one
+    figures = r["figures"]
+    assert len(figures) == 8
+    for k, name in enumerate(figures, start=1):
+        assert f"![Figure {k}]({name})" in report
+    assert "**Figure 1.** " in report and "the paper's Fig. 3(a)" in report
+    assert "see the README" not in report
+
+
+def test_reproduce_html_is_self_contained(reproduce_run):
+    import base64
+    import re
+
+    out, r = reproduce_run
+    page = (out / "report.html").read_text()
+    images = re.findall(r'<img alt="Figure (\d+)" src="([^"]+)"', page)
+    assert [int(k) for k, _ in images] == list(range(1, len(r["figures"]) + 1))
+    for _, src in images:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    # nothing is fetched from outside: no remote source, stylesheet or script
+    assert not re.search(r'(src|href)="(https?:)?//', page)
+    assert "<table>" in page and "<figcaption>" in page
+
+
+def test_reproduce_html_renders_in_a_real_browser(reproduce_run, tmp_path):
+    """Headless Chromium (Debian's, which .ci/run installs) with every host unresolvable:
+    every image decodes and the page is not blank."""
+    import shutil
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("chromium is not installed here (.ci/run installs it)")
+    out, r = reproduce_run
+    probe = (
+        (out / "report.html")
+        .read_text()
+        .replace(
+            "</body>",
+            "<script>window.onload=()=>{const im=[...document.images];"
+            "document.body.setAttribute('data-decoded',im.filter(i=>i.complete&&"
+            "i.naturalWidth>0).length);document.body.setAttribute('data-images',im.length);"
+            "document.body.setAttribute('data-height',document.body.scrollHeight)}</script></body>",
+        )
+    )
+    page = tmp_path / "probe.html"
+    page.write_text(probe)
+    flags = [
+        "--headless", "--no-sandbox", "--disable-gpu", "--host-resolver-rules=MAP * ~NOTFOUND",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ]  # fmt: skip
+    dom = subprocess.run(
+        [browser, *flags, "--virtual-time-budget=5000", "--dump-dom", page.as_uri()],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    import re
+
+    found = dict(re.findall(r'data-(decoded|images|height)="(\d+)"', dom.stdout))
+    assert found.get("images") == str(len(r["figures"])), (found, dom.stderr[-2000:])
+    assert found["decoded"] == found["images"]
+    assert int(found["height"]) > 2000  # text, tables and eight figures, not a blank page
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        [browser, *flags, f"--screenshot={shot}", "--window-size=1200,2000", page.as_uri()],
+        capture_output=True, timeout=120, check=False,
+    )  # fmt: skip
+    from matplotlib.image import imread
+
+    pixels = imread(shot)
+    assert pixels.std() > 0.05  # not a page of one colour
+
+
+def test_reproduce_provenance(reproduce_run):
+    out, r = reproduce_run
+    prov = r["provenance"]
+    assert prov["harwing_version"] == harwing_jax.__version__
+    assert {"commit", "date_utc", "machine", "python", "jax", "run_time_s"} <= set(prov)
+    assert prov["run_time_s"] > 0
+    saved = json.loads((out / "results.json").read_text())
+    assert saved == json.loads((out / "result.json").read_text())
 
 
 def test_reproduce_json(reproduce_run):
@@ -310,7 +391,7 @@ def test_reproduce_json(reproduce_run):
     keys = {"preset", "uncontrolled", "literal", "calibration", "goland", "typical_section"}
     assert keys | {"table", "report", "figures"} <= set(r)
     assert r["preset"] == "hu-zhou-2007"
-    assert r["report"] == "report.md"
+    assert r["report"] == "report.html"
     assert abs(r["uncontrolled"]["flutter_speed_m_s"] - 12.5) < 1e-6
     assert r["uncontrolled"]["flutter_frequency_hz"] > 0
     cal = r["calibration"]
@@ -556,7 +637,7 @@ def test_second_config_is_invalid(tmp_path):
 
 
 def test_reproduce_without_json_prints_the_table(reproduce_run, tmp_path):
-    from harwing_jax.edges.reproduce import summary_text
+    from harwing_jax.edges.reproduce_table import summary_text
 
     _, r = reproduce_run
     text = summary_text(r)

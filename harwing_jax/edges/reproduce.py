@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -23,10 +24,12 @@ from ..params import Config
 from ..services.api import FlutterReport, flutter
 from ..services.calibration import calibrate
 from ..services.sweep import sweep
-from .io import write_run, write_text
+from .io import write_json, write_run
+from .report_writer import provenance, write_report
 from .reproduce_semi_active import DESIGN_WING, soft_wing
+from .reproduce_table import Row, fmt, table_lines
 
-__all__ = ["PAPER", "reproduce", "summary_text"]
+__all__ = ["PAPER", "STAGES", "reproduce"]
 
 PAPER = {
     "flutter_speed_m_s": 12.5,
@@ -41,26 +44,6 @@ HODGES_PIERCE_REDUCED_SPEED = 2.18
 """U/(b omega_theta) of Hodges & Pierce's typical section."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Row:
-    quantity: str
-    reference: float
-    value: float | None
-    reason: str
-
-    @property
-    def difference_percent(self) -> float | None:
-        if self.value is None:
-            return None
-        return 100.0 * (self.value - self.reference) / self.reference
-
-
-def _fmt(v, digits=4):
-    if v is None:
-        return "n/a"
-    return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.6g}"
-
-
 def _sweep_range(rep: FlutterReport) -> tuple[float, float]:
     # The paper's Fig. 3 spans about 2.4 flutter speeds (0-30 m/s around 12.5 m/s).
     hi = 2.4 * rep.flutter_speed_m_s if rep.found else rep.speed_max
@@ -73,16 +56,16 @@ def _reduced_frequency(rep: FlutterReport, semichord: float) -> float | None:
     return 2 * math.pi * rep.flutter_frequency_hz * semichord / rep.flutter_speed_m_s
 
 
-def _stage_maps(cfg: Config, out: pathlib.Path, progress):
+def _stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
     from .reproduce_maps import stage_maps
 
-    return stage_maps(cfg, out, progress)
+    return stage_maps(cfg, out, progress, quick)
 
 
-def _stage_semi_active(cfg: Config, out: pathlib.Path, progress):
+def _stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
     from .reproduce_semi_active import stage_semi_active
 
-    return stage_semi_active(cfg, out, progress)
+    return stage_semi_active(cfg, out, progress, quick)
 
 
 def _stage_paper(cfg: Config, literal: Config):
@@ -98,15 +81,16 @@ def _stage_paper(cfg: Config, literal: Config):
             "Uncontrolled flutter speed, Table 1 read literally (m/s)",
             PAPER["flutter_speed_m_s"],
             lit.flutter_speed_m_s,
-            "Table 1's stiffnesses are about 2000 times too small for 12.5 m/s "
-            "(see the README); the mechanism is the paper's",
+            "Table 1's stiffnesses, read as printed, are about 2000 times too small for "
+            "12.5 m/s (the calibration below); the flutter mechanism (bending-torsion "
+            "coalescence) is the paper's",
         ),
         Row(
             "Uncontrolled flutter frequency, Table 1 read literally (Hz)",
             PAPER["flutter_frequency_hz"],
             lit.flutter_frequency_hz,
             f"same cause; reduced frequency k = "
-            f"{_fmt(_reduced_frequency(lit, literal.wing.semichord), 3)} vs the paper's "
+            f"{fmt(_reduced_frequency(lit, literal.wing.semichord), 3)} vs the paper's "
             f"{paper_k:.3f}",
         ),
         Row(
@@ -209,7 +193,7 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
             "Passive viscous flutter speed, Eq. 26 size (m/s)",
             PAPER["passive_flutter_speed_m_s"],
             passive.flutter_speed_m_s,
-            f"C_D = {size:.4g} N m s/rad per damper from the LQR gain at {_fmt(u0)} m/s with "
+            f"C_D = {size:.4g} N m s/rad per damper from the LQR gain at {fmt(u0)} m/s with "
             f"Bryson's-rule weights{gain(passive.flutter_speed_m_s)}; the paper's weights are "
             "not given and C_D (so this row) scales with them",
         ),
@@ -220,8 +204,8 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
             f"lowest non-decaying {cfg.simulation.duration:g} s run from 10 deg, "
             f"r_D = {float(cfg.dampers.lever_arm):g} m"
             f"{gain(semi['clipped'].flutter_speed_m_s)}; MR at 0 V: "
-            f"{_fmt(semi['mr-off'].flutter_speed_m_s)}, at Vmax: "
-            f"{_fmt(semi['mr-on'].flutter_speed_m_s)} m/s; depends on amplitude and r_D",
+            f"{fmt(semi['mr-off'].flutter_speed_m_s)}, at Vmax: "
+            f"{fmt(semi['mr-on'].flutter_speed_m_s)} m/s; depends on amplitude and r_D",
         ),
         Row(
             "Active LQG flutter speed, design fixed at the uncontrolled U_F (m/s)",
@@ -262,7 +246,7 @@ def _stage_time_figures(cfg: Config, out: pathlib.Path):
     return figs
 
 
-def _stage_design(cfg: Config, out: pathlib.Path, progress):
+def _stage_design(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
     """The optimised passive design against the paper's layout, same total size."""
     from ..services.design import objective_map, optimize
     from .plots_design import save_design_figures
@@ -270,7 +254,7 @@ def _stage_design(cfg: Config, out: pathlib.Path, progress):
     if cfg.dampers.n_dampers != 2:
         return {"skipped": "the optimised-design section needs two dampers"}, [], ""
     soft = soft_wing(cfg)
-    rep = optimize(soft, progress=progress)
+    rep = optimize(soft, progress=progress, starts=2 if quick else None)
     result = rep.to_dict()
     grid = objective_map(soft, rep)
     figs = save_design_figures(
@@ -281,7 +265,7 @@ def _stage_design(cfg: Config, out: pathlib.Path, progress):
     def cells(d):
         y = ", ".join(f"{v:.3f}" for v in d.damper_positions_m)
         c = ", ".join(f"{v:.3f}" for v in d.viscous_size)
-        return f"{y} | {c} | {_fmt(d.flutter_speed_m_s, 6)}"
+        return f"{y} | {c} | {fmt(d.flutter_speed_m_s, 6)}"
 
     text = "\n".join(
         [
@@ -303,12 +287,13 @@ def _stage_design(cfg: Config, out: pathlib.Path, progress):
     return result, figs, text
 
 
-def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path):
+def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path, quick=False):
     """Fig. 3 (real parts, root locus, V-g, V-f) for the configuration and the literal wing."""
     from .plots import save_sweep_figures
 
     main, lit = reports
-    sw = sweep(cfg, np.linspace(*_sweep_range(main), 300))
+    n = 100 if quick else 300
+    sw = sweep(cfg, np.linspace(*_sweep_range(main), n))
     figs = save_sweep_figures(
         out / "fig3",
         np.asarray(sw.speeds),
@@ -317,7 +302,7 @@ def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path):
         divergence_speed=main.divergence_speed_m_s,
         title=f"{cfg.name}: uncontrolled",
     )
-    lit_sw = sweep(literal, np.linspace(*_sweep_range(lit), 300))
+    lit_sw = sweep(literal, np.linspace(*_sweep_range(lit), n))
     figs += save_sweep_figures(
         out / "literal",
         np.asarray(lit_sw.speeds),
@@ -328,72 +313,93 @@ def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path):
     return figs, {"speeds": np.asarray(sw.speeds), "eigenvalues": np.asarray(sw.eigenvalues)}
 
 
-def _table(rows: list[Row]) -> list[str]:
-    lines = [
-        "| quantity | paper / benchmark | this code | difference | reason |",
-        "|---|---|---|---|---|",
-    ]
-    for r in rows:
-        d = r.difference_percent
-        diff = "n/a" if d is None else f"{d:+.2f} %"
-        lines.append(
-            f"| {r.quantity} | {_fmt(r.reference)} | {_fmt(r.value, 6)} | {diff} | {r.reason} |"
-        )
-    return lines
+STAGES = (
+    ("uncontrolled flutter, Table 1 read literally, calibration", 10),
+    ("Goland wing and Hodges & Pierce typical section", 5),
+    ("linear and semi-active control (the paper's Table 2)", 90),
+    ("eigenvalue sweeps (Fig. 3)", 10),
+    ("time histories (Figs. 4 and 6-10)", 40),
+    ("stability maps over the initial amplitude", 120),
+    ("optimised passive design (soft flexible aileron)", 20),
+    ("MR dampers placed for the semi-active boundary (soft flexible aileron)", 420),
+)
+"""The stages in order, with their usual seconds on 2 cores (full run, warm cache): what
+the progress estimates from."""
+
+QUICK_SECONDS = 0.25
+"""About how much of a stage's time --quick takes (smaller grids, fewer starts)."""
 
 
 def reproduce(
-    cfg: Config, out: str | pathlib.Path, progress: Callable[[str], None] = lambda msg: None
+    cfg: Config,
+    out: str | pathlib.Path,
+    progress: Callable[[str], None] = lambda msg: None,
+    quick: bool = False,
 ) -> dict:
-    """Run every stage, write ``report.md``, ``result.json``, ``config.toml``,
-    ``arrays.npz`` and the figures into ``out``, and return the results."""
+    """Run every stage, write ``report.md``, ``report.html``, ``results.json`` (also as
+    ``result.json``), ``config.toml``, ``arrays.npz`` and the figures into ``out``, and
+    return the results. ``quick``: the same report on smaller grids."""
     out = pathlib.Path(out)
+    began = time.perf_counter()
     literal = presets.hu_zhou_2007_literal()
-    progress(f"uncontrolled flutter of {cfg.name}, Table 1 read literally, calibration")
+    scale = QUICK_SECONDS if quick else 1.0
+    left = [scale * t for _, t in STAGES]
+
+    def stage(k: int):
+        name = STAGES[k][0]
+        progress(
+            f"stage {k + 1} of {len(STAGES)}: {name} (about {sum(left[k:]):.0f} s left, "
+            f"{time.perf_counter() - began:.0f} s so far)"
+        )
+
+    stage(0)
     reports, results, rows = _stage_paper(cfg, literal)
-    progress("Goland wing and Hodges & Pierce typical section")
+    stage(1)
     bench, bench_rows = _stage_benchmarks()
     results.update(bench)
+    stage(2)
     control, control_rows = _stage_control(cfg, reports[0], progress)
     results["control"] = control
     rows += bench_rows + control_rows
-    progress("eigenvalue sweeps for Fig. 3")
-    figs, arrays = _stage_figures(cfg, literal, reports, out)
-    progress("time histories for Figs. 4 and 6-10")
+    stage(3)
+    figs, arrays = _stage_figures(cfg, literal, reports, out, quick)
+    stage(4)
     figs += _stage_time_figures(cfg, out)
-    progress("stability maps over the initial amplitude")
-    maps, map_figs, map_text = _stage_maps(cfg, out, progress)
+    stage(5)
+    maps, map_figs, map_text = _stage_maps(cfg, out, progress, quick)
     results["stability_maps"] = maps
-    figs += map_figs
-    progress("optimised damper design (soft flexible aileron)")
-    design, design_figs, design_text = _stage_design(cfg, out, progress)
+    stage(6)
+    design, design_figs, design_text = _stage_design(cfg, out, progress, quick)
     results["design"] = design
-    figs += design_figs
-    progress("MR dampers placed for the semi-active boundary (soft flexible aileron)")
-    semi, semi_figs, semi_text = _stage_semi_active(cfg, out, progress)
+    stage(7)
+    semi, semi_figs, semi_text = _stage_semi_active(cfg, out, progress, quick)
     results["semi_active_design"] = semi
-    figs += semi_figs
+    figs += map_figs + design_figs + semi_figs
     cal = results["calibration"]
-    report = [
-        "# harwing reproduce",
+    sections = [
+        f"Configuration: `{cfg.name}` (resolved in `config.toml`)"
+        + (", quick run: smaller grids and searches than the full report" if quick else "")
+        + ".",
         "",
-        f"Configuration: `{cfg.name}` (resolved in `config.toml`).",
+        "## The paper's numbers and the benchmarks",
         "",
-        *_table(rows),
+        *table_lines(rows),
         "",
-        f"Calibrated stiffness factor F = {cal['stiffness_factor']:.10g} "
-        f"({cal['newton_steps']} Newton step(s) from {cal['initial_factor']:.10g}); "
+        f"Calibrated stiffness factor F = {cal['stiffness_factor']:.10g}: every stiffness "
+        "of Table 1 times F, so that the wing flutters at the paper's 12.5 m/s. The flutter "
+        "speed scales exactly as sqrt(F) (all stiffnesses scaled together, no structural "
+        "damping), so the scaling estimate (12.5 / U_literal)^2 = "
+        f"{cal['initial_factor']:.10g} is the answer already; the Newton iteration on the "
+        f"flutter speed confirms it in {cal['newton_steps']} step(s). "
         f"F / ((2 pi)^2 m) = {cal['factor_over_4pi2_mass']:.5f}.",
         "",
         map_text,
         design_text,
         semi_text,
-        "Figures: " + ", ".join(str(p.relative_to(out)) for p in figs),
-        "",
     ]
-    write_text(out / "report.md", "\n".join(report))
     result = {
         "preset": cfg.name,
+        "quick": quick,
         **results,
         "table": [
             {
@@ -405,33 +411,13 @@ def reproduce(
             }
             for r in rows
         ],
-        "report": "report.md",
+        "report": "report.html",
         "figures": [str(p.relative_to(out)) for p in figs],
     }
+    prov = provenance(time.perf_counter() - began)
+    write_report(out, "harwing reproduce: Hu & Zhou (2007) and beyond", sections, figs, prov)
+    result["provenance"] = prov
     write_run(out, result, to_toml(cfg), **arrays)
-    progress("report.md written")
+    write_json(out / "results.json", {"harwing_version": prov["harwing_version"], **result})
+    progress(f"report.html and report.md written ({prov['run_time_s']:.0f} s)")
     return result
-
-
-def summary_text(result: dict) -> str:
-    """The comparison table of a :func:`reproduce` result as aligned plain text."""
-    head = ("quantity", "paper", "this code", "difference")
-    body = [
-        (
-            row["quantity"],
-            _fmt(row["reference"]),
-            _fmt(row["value"], 6),
-            "n/a" if row["difference_percent"] is None else f"{row['difference_percent']:+.2f} %",
-        )
-        for row in result["table"]
-    ]
-    widths = [max(len(r[i]) for r in (head, *body)) for i in range(4)]
-
-    def line(r):
-        return "  ".join(
-            c.ljust(w) if i == 0 else c.rjust(w)
-            for i, (c, w) in enumerate(zip(r, widths, strict=True))
-        )
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(head), rule, *map(line, body), "", f"report: {result['report']}"])

@@ -23,17 +23,22 @@ def _cell(b) -> str:
     return "none" if b is None else f"{b:.2f}"
 
 
-def stage_maps(cfg: Config, out: pathlib.Path, progress):
+QUICK = {"amplitudes": (3.0, 10.0), "speeds": (10.0, 34.0, 7)}
+"""--quick: two amplitudes on a grid 4 m/s apart (the boundaries then narrowed as ever)."""
+
+
+def stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
     """(results, figures, markdown): the maps of SCHEMES under ``cfg``'s reading, and the
     boundary at 10 deg under the other reading."""
     from ..services.stability_map import linear_flutter_speeds, stability_map
     from .plots_stability import save_stability_figures
 
-    speeds = np.linspace(*SPEEDS)
+    speeds = np.linspace(*(QUICK["speeds"] if quick else SPEEDS))
+    amplitudes = QUICK["amplitudes"] if quick else AMPLITUDES
     maps = {}
     for name in SCHEMES:
-        progress(f"stability map of {name} over {len(AMPLITUDES)} amplitudes")
-        maps[name] = stability_map(cfg, name, speeds, list(AMPLITUDES), progress=progress)
+        progress(f"stability map of {name} over {len(amplitudes)} amplitudes")
+        maps[name] = stability_map(cfg, name, speeds, list(amplitudes), progress=progress)
     mode = cfg.simulation.initial_mode
     other = "at-speed" if mode == "at-flutter-speed" else "at-flutter-speed"
     other_cfg = dataclasses.replace(
@@ -47,7 +52,7 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress):
     figs = save_stability_figures(
         out / "stability", [dataclasses.asdict(m) for m in maps.values()], linear, title=cfg.name
     )
-    head = "| scheme | " + " | ".join(f"{a:g} deg" for a in AMPLITUDES)
+    head = "| scheme | " + " | ".join(f"{a:g} deg" for a in amplitudes)
     lines = [
         f"## Stability boundary over the initial amplitude (eigenvector {mode})",
         "",
@@ -55,7 +60,7 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress):
         f"at 10 deg with the eigenvector {other}: the last column.",
         "",
         head + f" | 10 deg, {other} |",
-        "|---|" + "---|" * (len(AMPLITUDES) + 1),
+        "|---|" + "---|" * (len(amplitudes) + 1),
     ]
     for name, m in maps.items():
         cells = " | ".join(_cell(b) for b in m.boundary_m_s)

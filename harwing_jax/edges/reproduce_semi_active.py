@@ -60,8 +60,15 @@ def _speed_cell(b, outcome: str, speeds) -> str:
     return outcome
 
 
-def stage_semi_active(cfg: Config, out: pathlib.Path, progress):
-    """(results, figures, markdown) of the semi-active design for each of SCHEMES."""
+QUICK = {"landscape": 3, "starts": 2, "steps": 3}
+"""--quick: MR Vmax only, a 3 x 3 landscape, two starts, three iterations."""
+
+
+def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
+    """(results, figures, markdown) of the semi-active design for each of SCHEMES (MR Vmax
+    alone with ``quick``)."""
+    search = QUICK if quick else SEARCH
+    schemes = SCHEMES[:1] if quick else SCHEMES
     from ..services.design import semi_active_design
     from ..services.timedomain import simulate
     from ..simulate import end_index
@@ -78,16 +85,16 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress):
         "MR dampers on the soft, flexible aileron, placed (and their lever arm sized within "
         "[0.1, 0.3] m) to raise the hard-law stability boundary at "
         f"{soft.simulation.initial_aileron_deg:g} deg by a batched compass search "
-        f"(landscape {SEARCH['landscape']} x {SEARCH['landscape']}, {SEARCH['starts']} starts, "
-        f"at most {SEARCH['steps']} iterations). Boundaries in m/s.",
+        f"(landscape {search['landscape']} x {search['landscape']}, {search['starts']} starts, "
+        f"at most {search['steps']} iterations). Boundaries in m/s.",
         "",
         "| scheme | layout | positions, lever arm | 3 deg | 10 deg | 20 deg | 10 deg, the "
         "other initial mode |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in SCHEMES:
+    for name in schemes:
         progress(f"semi-active design for {name}")
-        rep = semi_active_design(soft, control=name, progress=progress, **SEARCH)
+        rep = semi_active_design(soft, control=name, progress=progress, **search)
         result = rep.to_dict()
         figs += save_semi_active_figures(out / f"semi_active_{name}", result)
         rob = rep.robustness
@@ -122,5 +129,5 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress):
             result["between_speed_m_s"] = speed
         result["verdict"] = rob.get("verdict")
         results[name] = result
-    lines += [""] + [f"- {name}: {results[name]['verdict']}." for name in SCHEMES] + [""]
+    lines += [""] + [f"- {name}: {results[name]['verdict']}." for name in schemes] + [""]
     return results, figs, "\n".join(lines) + "\n"

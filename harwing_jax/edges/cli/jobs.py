@@ -23,18 +23,25 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "reproduce",
         help="regenerate the paper's figures and the comparison table",
-        description="Recomputes every number of the reproduction table and writes report.md, "
-        "result.json, config.toml, arrays.npz and the figures (fig3/, literal/, "
-        "time_*/) into --out (default harwing-results); prints the table.",
+        description="Recomputes every number of the report and writes into --out (default "
+        "harwing-results): report.html (self-contained, every figure embedded under a "
+        "numbered caption naming the paper's figure), report.md, results.json (every "
+        "number, with the version, commit, date, machine and run time; also as "
+        "result.json), config.toml, arrays.npz, and the figures in fig3/, literal/, "
+        "time_*/, stability/, design/, semi_active_*/; prints the comparison table. The "
+        "full run takes about 12 minutes on 2 cores, --quick a few.",
     )
     add_common(p)
+    p.add_argument(
+        "--quick", action="store_true", help="the same report on smaller grids and searches"
+    )
     p.set_defaults(out="harwing-results")
 
 
 def cmd_reproduce(args) -> dict:
     from ..reproduce import reproduce
 
-    return reproduce(load(args), args.out, progress=progress)
+    return reproduce(load(args), args.out, progress=progress, quick=args.quick)
 
 
 def cmd_benchmark(args) -> dict:
