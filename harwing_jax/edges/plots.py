@@ -62,13 +62,15 @@ def _conjugate_gap(lam: np.ndarray, osc: np.ndarray, j: int, k: int) -> float:
     return float(np.abs(lam[both, j] - np.conj(lam[both, k])).max()) if both.any() else np.inf
 
 
-def _modes(u: np.ndarray, lam: np.ndarray) -> tuple[dict[int, str], dict[int, str]]:
+def _modes(u: np.ndarray, lam: np.ndarray, names=None) -> tuple[dict[int, str], dict[int, str]]:
     """Colour of every oscillatory branch and legend label of one member per pair.
 
     The upper members (Im > 0 where oscillatory) are numbered by their frequency at the
     first speed where they oscillate (the legend title's speed, unless the label says
     otherwise); a lower member takes the colour of the upper whose conjugate it tracks, so
-    a pair reads as one mode even where it splits into two real roots.
+    a pair reads as one mode even where it splits into two real roots. ``names``: the
+    structural modes in order of frequency, (Hz, "bending 1", ...), matched to the upper
+    members by rank where the counts agree (else the nearest frequency).
     """
     osc = _oscillatory(lam)
     branches = np.flatnonzero(osc.any(axis=0))
@@ -80,7 +82,14 @@ def _modes(u: np.ndarray, lam: np.ndarray) -> tuple[dict[int, str], dict[int, st
     labels = {}
     for k, j in enumerate(uppers):
         at = f" at {u[start[j]]:.3g} m/s" if start[j] else ""
-        labels[j] = f"mode {k + 1} ({first[j].imag / (2 * np.pi):.3g} Hz{at})"
+        hz = first[j].imag / (2 * np.pi)
+        name = f"mode {k + 1}"
+        if names:
+            if len(names) == len(uppers):
+                name = names[k][1]
+            else:
+                name = min(names, key=lambda n: abs(n[0] - hz))[1]
+        labels[j] = f"{name} ({hz:.3g} Hz{at})"
     for j in branches:
         if j not in colours:
             gap = {k: _conjugate_gap(lam, osc, j, k) for k in uppers}
@@ -151,6 +160,7 @@ def real_part_figure(
     flutter_speed: float | None = None,
     divergence_speed: float | None = None,
     title: str = "",
+    mode_names=None,
 ) -> Figure:
     """Re(lambda) of every branch against speed (Hu & Zhou Fig. 3(a)).
 
@@ -158,7 +168,7 @@ def real_part_figure(
     modes, because the fast lag poles would otherwise squash the crossing of zero.
     """
     u, lam = _as_arrays(speeds, eigenvalues)
-    colours, labels = _modes(u, lam)
+    colours, labels = _modes(u, lam, mode_names)
     fig = Figure(figsize=_FIGSIZE)
     ax = fig.add_subplot()
     for j, c in colours.items():
@@ -181,32 +191,54 @@ def real_part_figure(
     )
 
 
-def root_locus_figure(speeds: ArrayLike, eigenvalues: ArrayLike, *, title: str = "") -> Figure:
-    """Upper-half-plane root locus (Hu & Zhou Fig. 3(b)), points coloured by speed.
-
-    Im is shown in Hz, the unit of the mode frequencies; the x range is that of the
-    structural modes, for the same reason as in :func:`real_part_figure`.
+def root_locus_figure(
+    speeds: ArrayLike, eigenvalues: ArrayLike, *, title: str = "", mode_names=None
+) -> Figure:
+    """Upper-half-plane root locus (Hu & Zhou Fig. 3(b)), points coloured by speed, both axes
+    in rad/s; every crossing of a branch into Re > 0 is marked with its speed (interpolated
+    between the sweep's speeds). The x range is that of the structural modes, for the same
+    reason as in :func:`real_part_figure`.
     """
     u, lam = _as_arrays(speeds, eigenvalues)
     osc = _oscillatory(lam)
     shown = ~osc | (lam.imag > 0)
     uu = np.broadcast_to(u[:, None], lam.shape)
-    freq = np.where(osc, lam.imag, 0.0) / (2 * np.pi)
+    omega = np.where(osc, lam.imag, 0.0)
     fig = Figure(figsize=_FIGSIZE)
     ax = fig.add_subplot()
+    colours, labels = _modes(u, lam, mode_names)
     for j in np.flatnonzero((osc & shown).any(axis=0)):
-        ax.plot(lam[:, j].real, np.where(shown[:, j], freq[:, j], np.nan), **_THIN)
+        ax.plot(lam[:, j].real, np.where(shown[:, j], omega[:, j], np.nan), **_THIN)
+        if j in labels:  # the mode's name where it starts
+            k = int(np.argmax(shown[:, j] & osc[:, j]))
+            ax.annotate(labels[j].split(" (")[0], (lam[k, j].real, omega[k, j]), fontsize=7,
+                        xytext=(4, 4), textcoords="offset points", color=colours[j])  # fmt: skip
     sc = ax.scatter(
-        lam.real[shown], freq[shown], c=uu[shown], s=6, cmap="viridis", zorder=2, linewidths=0
+        lam.real[shown], omega[shown], c=uu[shown], s=6, cmap="viridis", zorder=2, linewidths=0
     )
     fig.colorbar(sc, ax=ax, label="Flow velocity (m/s)")
+    marked = False
+    for j in range(lam.shape[1]):
+        re = lam[:, j].real
+        up = shown[:, j] & osc[:, j]
+        for i in np.flatnonzero((re[:-1] < 0) & (re[1:] >= 0) & up[:-1] & up[1:]):
+            t = -re[i] / (re[i + 1] - re[i])
+            w = omega[i, j] + t * (omega[i + 1, j] - omega[i, j])
+            speed = u[i] + t * (u[i + 1] - u[i])
+            ax.plot(0.0, w, "*", color="red", ms=12, mec="k", zorder=3,
+                    label=None if marked else "crossing into Re > 0")  # fmt: skip
+            ax.annotate(f"U = {speed:.3g} m/s, {w:.3g} rad/s", (0.0, w), fontsize=8,
+                        xytext=(8, 10), textcoords="offset points")  # fmt: skip
+            marked = True
     ax.axvline(0.0, color="k", lw=0.8, zorder=1.5)
     if osc.any():
         re = lam.real[:, osc.any(axis=0)]
         ax.set_xlim(*_padded(min(re.min(), 0.0), max(re.max(), 0.0)))
     ax.axhline(0.0, color="k", lw=0.8, zorder=1.5)
     ax.set_ylim(bottom=-0.02 * ax.get_ylim()[1])  # whole markers for the real roots
-    return _finish(fig, ax, title, "Real part of eigenvalue (1/s)", "Imaginary part (Hz)", None)
+    if marked:
+        ax.legend(fontsize=8, loc="lower left")
+    return _finish(fig, ax, title, "Real part of eigenvalue (1/s)", "Imaginary part (rad/s)", None)
 
 
 def _upper_branch_figure(
@@ -216,9 +248,10 @@ def _upper_branch_figure(
     flutter_speed: float | None,
     title: str,
     ylabel: str,
+    mode_names=None,
 ) -> Figure:
     """One line per mode of ``values`` (NaN off the upper oscillatory members)."""
-    colours, labels = _modes(u, lam)
+    colours, labels = _modes(u, lam, mode_names)
     fig = Figure(figsize=_FIGSIZE)
     ax = fig.add_subplot()
     for j, c in colours.items():
@@ -235,13 +268,20 @@ def vg_figure(
     *,
     flutter_speed: float | None = None,
     title: str = "",
+    mode_names=None,
 ) -> Figure:
     """V-g diagram in the classical sign, g = 2 Re/|lambda| = -2 zeta: the structural damping
     a mode would need to be neutral, so flutter is where a mode's g rises through 0."""
     u, lam = _as_arrays(speeds, eigenvalues)
     up = _upper(lam)
     fig = _upper_branch_figure(
-        u, lam, 2.0 * up.real / np.abs(up), flutter_speed, title, "g = −2ζ (> 0: unstable)"
+        u,
+        lam,
+        2.0 * up.real / np.abs(up),
+        flutter_speed,
+        title,
+        "g = −2ζ (> 0: unstable)",
+        mode_names,
     )
     fig.axes[0].axhline(0.0, color="k", lw=0.8, zorder=1.5)
     return fig
@@ -253,11 +293,12 @@ def vf_figure(
     *,
     flutter_speed: float | None = None,
     title: str = "",
+    mode_names=None,
 ) -> Figure:
     """V-f diagram: the mode frequencies Im/(2 pi), whose coalescence drives flutter."""
     u, lam = _as_arrays(speeds, eigenvalues)
     f = _upper(lam).imag / (2 * np.pi)
-    fig = _upper_branch_figure(u, lam, f, flutter_speed, title, "Frequency (Hz)")
+    fig = _upper_branch_figure(u, lam, f, flutter_speed, title, "Frequency (Hz)", mode_names)
     ax = fig.axes[0]
     if np.nanmax(f, initial=0.0) > 10.0 * np.nanmin(f, initial=np.inf):
         ax.set_yscale("log")  # else the coalescing low modes are squashed at the bottom
@@ -276,8 +317,10 @@ def save_sweep_figures(
     title: str = "",
     prefix: str = "",
     dpi: int = 130,
+    mode_names=None,
 ) -> list[pathlib.Path]:
-    """Write the four sweep figures as ``{prefix}{real_part,root_locus,vg,vf}.png``."""
+    """Write the four sweep figures as ``{prefix}{real_part,root_locus,vg,vf}.png``;
+    ``mode_names``: (Hz, name) of the structural modes, for the legends."""
     out = pathlib.Path(out_dir)
     figures = {
         "real_part": real_part_figure(
@@ -286,10 +329,15 @@ def save_sweep_figures(
             flutter_speed=flutter_speed,
             divergence_speed=divergence_speed,
             title=title,
+            mode_names=mode_names,
         ),
-        "root_locus": root_locus_figure(speeds, eigenvalues, title=title),
-        "vg": vg_figure(speeds, eigenvalues, flutter_speed=flutter_speed, title=title),
-        "vf": vf_figure(speeds, eigenvalues, flutter_speed=flutter_speed, title=title),
+        "root_locus": root_locus_figure(speeds, eigenvalues, title=title, mode_names=mode_names),
+        "vg": vg_figure(
+            speeds, eigenvalues, flutter_speed=flutter_speed, title=title, mode_names=mode_names
+        ),
+        "vf": vf_figure(
+            speeds, eigenvalues, flutter_speed=flutter_speed, title=title, mode_names=mode_names
+        ),
     }
     return [write_figure(out / f"{prefix}{name}.png", fig, dpi) for name, fig in figures.items()]
 

@@ -21,9 +21,13 @@ def computed(history) -> int:
     return stop + 1 if stop > 0 else np.asarray(history.t).shape[0]
 
 
-def tip_history_figure(history, baseline=None, *, label: str = "", title: str = "") -> Figure:
+def tip_history_figure(
+    history, baseline=None, *, label: str = "", title: str = "", held_note: str = ""
+) -> Figure:
     """Tip plunge (m), pitch (deg) and aileron deflection (deg) against time; ``baseline``
-    (the uncontrolled run) drawn beneath in grey."""
+    (the uncontrolled run) drawn beneath in grey. A run stopped for divergence ends where
+    it stopped, marked and said in the legend; ``held_note`` explains a friction-held
+    aileron under the aileron panel."""
     fig = Figure(figsize=(7.0, 6.5))
     axes = fig.subplots(3, 1, sharex=True)
     rows = [
@@ -33,59 +37,74 @@ def tip_history_figure(history, baseline=None, *, label: str = "", title: str = 
     ]
     n = computed(history)
     nb = computed(baseline) if baseline is not None else 0
+    t_run = np.asarray(history.t)
     for i, (ax, (name, scale)) in enumerate(zip(axes, rows, strict=True)):
         if baseline is not None:
-            ax.plot(
-                np.asarray(baseline.t)[:nb],
-                np.asarray(baseline.tip)[:nb, i] * scale,
-                color="0.6",
-                lw=0.8,
-                label="uncontrolled",
-            )
-        ax.plot(
-            np.asarray(history.t)[:n],
-            np.asarray(history.tip)[:n, i] * scale,
-            lw=0.9,
-            label=label or None,
-        )
+            tb = np.asarray(baseline.t)
+            stopped = nb < tb.shape[0]
+            ax.plot(tb[:nb], np.asarray(baseline.tip)[:nb, i] * scale, color="0.6", lw=0.8,
+                    label="uncontrolled" + (f": diverged, stopped at {tb[nb - 1]:.2f} s"
+                                            if stopped else ""))  # fmt: skip
+            if stopped:
+                ax.plot(tb[nb - 1], np.asarray(baseline.tip)[nb - 1, i] * scale, "x",
+                        color="0.4", ms=7)  # fmt: skip
+        stopped = n < t_run.shape[0]
+        ax.plot(t_run[:n], np.asarray(history.tip)[:n, i] * scale, lw=0.9,
+                label=(label or "run") + (f": diverged, stopped at {t_run[n - 1]:.2f} s"
+                                          if stopped else ""))  # fmt: skip
         ax.set_ylabel(name)
         ax.grid(True, lw=0.4, alpha=0.5)
     axes[-1].set_xlabel("time (s)")
+    if held_note:
+        axes[2].text(0.99, 0.04, held_note, transform=axes[2].transAxes, ha="right",
+                     va="bottom", fontsize=7, color="0.25")  # fmt: skip
     if baseline is not None or label:
-        axes[0].legend(fontsize=8, frameon=False, loc="upper right")
+        axes[0].legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(0, 1.32),
+                       ncol=2)  # fmt: skip
     if title:
-        axes[0].set_title(title)
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
     return fig
 
 
-def damper_figure(history, *, lever_arm: float, title: str = "") -> Figure:
-    """Each damper's force (hinge moment / r_D, N) with the LQG's desired force, and the
-    command (V for MR dampers)."""
-    fig = Figure(figsize=(7.0, 5.0))
-    top, bottom = fig.subplots(2, 1, sharex=True)
+def damper_figure(history, *, lever_arm: float, title: str = "", unit: str = "V") -> Figure:
+    """One panel per damper: its force (hinge moment / r_D, N) and the LQG's desired force,
+    the scale set by the delivered force (a desired force beyond it is clipped at the edge
+    of the panel: an MR damper cannot deliver it), and beneath each the command (``unit``:
+    V for an MR damper, N m for an ideal actuator) where there is one."""
+    moment = np.asarray(history.moment)
+    desired = np.asarray(history.desired_moment)
+    command = np.asarray(history.command)
+    n_d = moment.shape[1]
     n = computed(history)
     t = np.asarray(history.t)[:n]
-    for j in range(np.asarray(history.moment).shape[1]):
-        line = top.plot(
-            t, np.asarray(history.moment)[:n, j] / lever_arm, lw=0.8, label=f"damper {j + 1}"
-        )[0]
-        top.plot(
-            t,
-            np.asarray(history.desired_moment)[:n, j] / lever_arm,
-            lw=0.6,
-            ls="--",
-            color=line.get_color(),
-            label=f"desired {j + 1}",
-        )
-        bottom.plot(t, np.asarray(history.command)[:n, j], lw=0.8, color=line.get_color())
-    top.set_ylabel("force (N)")
-    bottom.set_ylabel("command (V or N m)")
-    bottom.set_xlabel("time (s)")
-    for ax in (top, bottom):
+    has_command = bool(np.any(command[:n] != 0))
+    has_desired = bool(np.any(desired[:n] != 0))
+    rows = 2 if has_command else 1
+    fig = Figure(figsize=(7.0, 2.2 * rows * max(n_d, 1) / 1.4 + 0.8))
+    axes = np.atleast_2d(fig.subplots(rows * n_d, 1, sharex=True)).reshape(n_d, rows)
+    cycle = ("tab:blue", "tab:red", "tab:green", "tab:purple")
+    for j in range(n_d):
+        colour = cycle[j % len(cycle)]
+        ax = axes[j, 0]
+        force = moment[:n, j] / lever_arm
+        ax.plot(t, force, lw=0.8, color=colour, label="delivered")
+        if has_desired:
+            ax.plot(t, desired[:n, j] / lever_arm, lw=0.6, ls="--", color="0.3", label="desired")
+        peak = float(np.max(np.abs(force))) if force.size else 1.0
+        ax.set_ylim(-1.3 * peak or -1, 1.3 * peak or 1)
+        ax.set_ylabel(f"damper {j + 1}\nforce (N)")
         ax.grid(True, lw=0.4, alpha=0.5)
-    top.legend(fontsize=7, frameon=False, ncol=2, loc="upper right")
+        if has_command:
+            axes[j, 1].plot(t, command[:n, j], lw=0.8, color=colour)
+            axes[j, 1].set_ylabel(f"damper {j + 1}\ncommand ({unit})")
+            axes[j, 1].grid(True, lw=0.4, alpha=0.5)
+    axes[0, 0].legend(fontsize=7, frameon=False, ncol=2, loc="lower left",
+                      bbox_to_anchor=(0.0, 1.0))  # fmt: skip
+    axes[-1, -1].set_xlabel("time (s)")
     if title:
-        top.set_title(title)
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
     return fig
 
 
@@ -99,13 +118,26 @@ def save_time_figures(
     lever_arm: float,
     title: str = "",
     dpi: int = 130,
+    verdict: str = "",
 ) -> list[pathlib.Path]:
     """``tip_histories.png`` and, with dampers, ``damper_forces.png`` under ``out_dir``."""
+    from .plots_stability import scheme_words
+
     out = pathlib.Path(out_dir)
-    head = f"{title}: {control} at {speed:g} m/s" if title else f"{control} at {speed:g} m/s"
+    words = scheme_words(control)
+    head = f"{title}: {words} at {speed:g} m/s" if title else f"{words} at {speed:g} m/s"
+    note = ""
+    if verdict == "held":
+        note = ("held: the MR friction holds the aileron at an offset; the run decays to it "
+                "(not flutter)")  # fmt: skip
     figures = {
-        "tip_histories.png": tip_history_figure(history, baseline, label=control, title=head)
+        "tip_histories.png": tip_history_figure(
+            history, baseline, label=words, title=head, held_note=note
+        )
     }
     if np.asarray(history.moment).shape[1] and control != "none":
-        figures["damper_forces.png"] = damper_figure(history, lever_arm=lever_arm, title=head)
+        unit = "N m" if control.startswith("lqg") else "V"
+        figures["damper_forces.png"] = damper_figure(
+            history, lever_arm=lever_arm, title=head, unit=unit
+        )
     return [write_figure(out / name, fig, dpi) for name, fig in figures.items()]

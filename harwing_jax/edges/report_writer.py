@@ -101,7 +101,21 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
         "time_passive_15.5/tip_histories.png",
         Caption("Tip histories at 15.5 m/s with the passive viscous dampers.", "Fig. 10"),
     ),
-    ("damper_forces.png", Caption("Damper forces of the run above, per damper.")),
+    (
+        "damper_forces.png",
+        Caption(
+            "Per damper: the delivered force with the LQG's desired force (dashed; clipped to "
+            "the panel where the damper cannot deliver it) and the command beneath, for the run "
+            "above."
+        ),
+    ),
+    (
+        "time_",
+        Caption(
+            "Tip histories of this scheme near the paper's clipped-optimal flutter speed "
+            "(17.6 m/s), uncontrolled beneath; a diverged run ends where it was stopped."
+        ),
+    ),
     (
         "stability/stability_map.png",
         Caption(

@@ -224,15 +224,24 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
     return results, rows
 
 
+TIME_RUNS = (
+    (12.5, ("clipped", "passive")),
+    (15.5, ("clipped", "passive")),
+    (17.6, ("clipped", "mr-off", "mr-on", "lqg")),
+)
+"""(speed m/s, schemes): the paper's Figs. 4 and 6-10, then every scheme near the paper's
+clipped-optimal flutter speed of 17.6 m/s."""
+
+
 def _stage_time_figures(cfg: Config, out: pathlib.Path):
-    """Figs. 4 and 6-10: tip histories at 12.5 and 15.5 m/s, uncontrolled beneath."""
+    """Tip histories (uncontrolled beneath) and damper forces of TIME_RUNS."""
     from ..services.timedomain import simulate
     from .plots_time import save_time_figures
 
     figs = []
-    for speed in (12.5, 15.5):
+    for speed, schemes in TIME_RUNS:
         base = simulate(cfg, speed, "none").history
-        for name in ("clipped", "passive"):
+        for name in schemes:
             run = simulate(cfg, speed, name)
             figs += save_time_figures(
                 out / f"time_{name}_{speed:g}",
@@ -242,6 +251,7 @@ def _stage_time_figures(cfg: Config, out: pathlib.Path):
                 speed=speed,
                 lever_arm=float(cfg.dampers.lever_arm),
                 title=cfg.name,
+                verdict=run.verdict,
             )
     return figs
 
@@ -294,10 +304,13 @@ def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path, qui
     main, lit = reports
     n = 100 if quick else 300
     sw = sweep(cfg, np.linspace(*_sweep_range(main), n))
+    from ..services.sweep import mode_names
+
     figs = save_sweep_figures(
         out / "fig3",
         np.asarray(sw.speeds),
         np.asarray(sw.eigenvalues),
+        mode_names=mode_names(cfg),
         flutter_speed=main.flutter_speed_m_s,
         divergence_speed=main.divergence_speed_m_s,
         title=f"{cfg.name}: uncontrolled",
@@ -307,6 +320,7 @@ def _stage_figures(cfg: Config, literal: Config, reports, out: pathlib.Path, qui
         out / "literal",
         np.asarray(lit_sw.speeds),
         np.asarray(lit_sw.eigenvalues),
+        mode_names=mode_names(literal),
         flutter_speed=lit.flutter_speed_m_s,
         title="Table 1 read literally",
     )

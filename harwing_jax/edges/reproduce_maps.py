@@ -49,9 +49,18 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
         progress(f"{name} at 10 deg, eigenvector {other}")
         at_ten[name] = stability_map(other_cfg, name, speeds, [10.0], progress=progress)
     linear = linear_flutter_speeds(cfg)
+    # the describing function's estimate of the MR dampers at constant voltage, for the figure
+    from ..services.describing import describing_boundary
+
+    described = {s: describing_boundary(cfg, s, list(amplitudes)) for s in ("mr-off", "mr-on")}
+    estimates = {
+        f"{s}, describing function": (d.boundary_m_s, list(amplitudes))
+        for s, d in described.items()
+    }
     figs = save_stability_figures(
-        out / "stability", [dataclasses.asdict(m) for m in maps.values()], linear, title=cfg.name
-    )
+        out / "stability", [dataclasses.asdict(m) for m in maps.values()], linear,
+        estimates=estimates, title=cfg.name,
+    )  # fmt: skip
     head = "| scheme | " + " | ".join(f"{a:g} deg" for a in amplitudes)
     lines = [
         f"## Stability boundary over the initial amplitude (eigenvector {mode})",
@@ -71,5 +80,6 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
         "maps": {k: m.to_dict() for k, m in maps.items()},
         f"at_10_deg_{other.replace('-', '_')}": {k: m.boundary_m_s[0] for k, m in at_ten.items()},
         "linear_flutter_m_s": linear,
+        "describing_function_m_s": {s: d.boundary_m_s for s, d in described.items()},
     }
     return results, figs, "\n".join(lines) + "\n"

@@ -18,11 +18,39 @@ from .api import system
 from .prepare import check_devices, check_speeds, host_only, raise_for, resolve_scheme, state_count
 from .resources import check_memory, sweep_chunk
 
-__all__ = ["sweep", "zero_speed_refusal"]
+__all__ = ["mode_names", "sweep", "zero_speed_refusal"]
 
 _tracked_sweep = eqx.filter_jit(programs.tracked_sweep)
 _complete_sweep = eqx.filter_jit(programs.complete_sweep)
 _eigenvalues_sharded = eqx.filter_jit(eigenvalues_over)
+
+
+_plant = eqx.filter_jit(programs.uncontrolled_plant)
+
+
+@host_only
+def mode_names(cfg: Config) -> list[tuple[float, str]]:
+    """The structural modes of ``cfg`` in vacuo, in order of frequency: (Hz, name), each
+    named by the family that holds most of its kinetic energy and numbered within it
+    ("bending 1", "torsion 1", "aileron 1", ...); for the legends of a sweep's figures."""
+    import scipy.linalg
+
+    from ..model.structure import family_index
+
+    plant = jax.device_get(_plant(programs.as_arrays(cfg.parameters)))
+    M = np.asarray(plant.structural_mass, float)
+    K = np.asarray(plant.structural_stiffness, float)
+    lam, phi = scipy.linalg.eigh(K, M)
+    family = family_index(cfg.model)
+    words = ("bending", "torsion", "aileron")
+    counts = [0, 0, 0]
+    out = []
+    for k in np.argsort(lam):
+        share = [float(np.sum((phi[:, k] * (M @ phi[:, k]))[family == f])) for f in range(3)]
+        f = int(np.argmax(share))
+        counts[f] += 1
+        out.append((float(np.sqrt(max(lam[k], 0.0)) / (2 * np.pi)), f"{words[f]} {counts[f]}"))
+    return out
 
 
 def zero_speed_refusal(cfg: Config, scheme: AbstractScheme) -> str | None:

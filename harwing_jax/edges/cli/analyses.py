@@ -142,7 +142,7 @@ def cmd_flutter(args) -> dict:
 def cmd_sweep(args) -> dict:
     from ...config.validation import SPEED_LOWEST
     from ...services.api import flutter
-    from ...services.sweep import sweep
+    from ...services.sweep import mode_names, sweep
     from ..plots import save_sweep_figures
 
     cfg = load(args)
@@ -171,6 +171,7 @@ def cmd_sweep(args) -> dict:
             flutter_speed=rep.flutter_speed_m_s,
             divergence_speed=rep.divergence_speed_m_s,
             title=cfg.name,
+            mode_names=mode_names(cfg),
         )
         result["figures"] = [p.name for p in paths]
         write(

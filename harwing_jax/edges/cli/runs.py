@@ -109,6 +109,7 @@ def cmd_simulate(args) -> dict:
             speed=rep.speed_m_s,
             lever_arm=float(cfg.dampers.lever_arm),
             title=cfg.name,
+            verdict=rep.verdict,
         )
         result["figures"] = [p.name for p in names]
         write(
