@@ -370,7 +370,12 @@ def test_no_room_imports_upward():
     for path, module, target, names in _package_imports():
         if module == "harwing_jax":
             continue
-        targets = [target] if target != "harwing_jax" else [f"harwing_jax.{n}" for n in names]
+        # the package's own metadata (__version__) belongs to no room
+        targets = (
+            [target]
+            if target != "harwing_jax"
+            else [f"harwing_jax.{n}" for n in names if not n.startswith("__")]
+        )
         for t in targets:
             if t.count(".") < 1:
                 continue
@@ -384,7 +389,8 @@ def test_no_private_name_is_imported_across_modules():
     modules = {}
     for path, module, target, names in _package_imports():
         for name in names:
-            assert not name.startswith("_"), (path, target, name)
+            # dunder names (__version__, __future__'s) are the language's, not helpers
+            assert not name.startswith("_") or name.startswith("__"), (path, target, name)
         modules.setdefault(path, set()).update(names if target != "__future__" else [])
     for path, imported in modules.items():
         for node in ast.walk(ast.parse(path.read_text())):

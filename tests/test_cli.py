@@ -85,7 +85,7 @@ def reproduce_run(tmp_path_factory):
         mp.setattr(reproduce, "_stage_design", lambda *args: ({}, [], ""))
         mp.setattr(reproduce, "_stage_maps", lambda *args: ({}, [], ""))
         mp.setattr(reproduce, "_stage_semi_active", lambda *args: ({}, [], ""))
-        mp.setattr(reproduce, "_stage_time_figures", lambda cfg, out: [])
+        mp.setattr(reproduce, "_stage_time_figures", lambda *args: [])
         # 1 s runs are marginal by the rule of tests/test_stability_map.py far more often
         # than 8 s ones; its 4 s reruns would double this fixture (data/semi_active_pins.json)
         mp.setattr(runner, "MARGINAL_CHANGE", 0.0)

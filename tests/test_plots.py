@@ -74,7 +74,13 @@ def test_root_locus_upper_half_plane_and_colorbar():
     assert cbar.get_ylabel() == "Flow velocity (m/s)"
     ys = ax.collections[0].get_offsets()[:, 1]
     assert np.all(ys >= 0.0)
-    assert np.isclose(ys.max(), (2.0 + 0.05 * SPEEDS[-1]), rtol=1e-12)  # Hz
+    # both axes in rad/s: Im of the synthetic mode at the last speed, 2 pi (2 + 0.05 U)
+    assert np.isclose(ys.max(), 2 * np.pi * (2.0 + 0.05 * SPEEDS[-1]), rtol=1e-12)
+    assert ax.get_ylabel() == "Imaginary part (rad/s)"
+    # the crossing into Re > 0 (the synthetic mode flutters at 5 m/s) is marked on Re = 0
+    stars = [line for line in ax.lines if line.get_marker() == "*"]
+    assert len(stars) == 1 and stars[0].get_xdata()[0] == 0.0
+    assert any("U = 5 m/s" in t.get_text() for t in ax.texts), [t.get_text() for t in ax.texts]
 
 
 @pytest.mark.parametrize("make", [plots.vg_figure, plots.vf_figure])

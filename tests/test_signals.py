@@ -3,11 +3,14 @@ registers one) or during the interpreter's teardown. Real processes, bounded in 
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+
+import harwing_jax
 
 # A command whose run registers a gc callback that raises KeyboardInterrupt once, as a
 # SIGINT handled during JAX's _xla_gc_callback does, then works for 20 s: the interrupt
@@ -78,5 +81,5 @@ def test_sigterm_during_teardown_ends_quietly_with_its_code():
         [sys.executable, "-c", _TEARDOWN], capture_output=True, text=True, timeout=60
     )
     assert run.returncode == 143, (run.returncode, run.stderr)
-    assert run.stdout.strip() == '{"ok": true}'
+    assert json.loads(run.stdout) == {"harwing_version": harwing_jax.__version__, "ok": True}
     assert "Traceback" not in run.stderr

@@ -84,16 +84,22 @@ def map_figure(y1, y2, values, paths, *, name: str, unit: str, best=None):
     fig = Figure(figsize=(5.6, 4.8))
     ax = fig.subplots()
     mesh = ax.pcolormesh(y1, y2, np.asarray(values).T, shading="auto", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=name + (f" ({unit})" if unit else ""))
+    fig.colorbar(mesh, ax=ax, label=name.replace("-", " ") + (f" ({unit})" if unit else ""))
     for j, p in enumerate(paths):
         p = np.asarray(p)
         p = p[np.all(np.isfinite(p), axis=1)]
         if p.size:
-            ax.plot(p[:, 0], p[:, 1], "-", color="w" if j else "r", lw=0.9)
-            ax.plot(p[0, 0], p[0, 1], "o", color="w" if j else "r", ms=3)
-            ax.plot(p[-1, 0], p[-1, 1], "x", color="w" if j else "r", ms=5)
+            colour = "w" if j else "r"
+            label = None if j > 1 else ("configured start" if j == 0 else "other starts")
+            ax.plot(p[:, 0], p[:, 1], "-", color=colour, lw=0.9, label=label)
+            ax.plot(p[0, 0], p[0, 1], "o", color=colour, ms=3,
+                    label="start" if j == 0 else None)  # fmt: skip
+            ax.plot(p[-1, 0], p[-1, 1], "x", color=colour, ms=5,
+                    label="end" if j == 0 else None)  # fmt: skip
     if best is not None:
-        ax.plot(*best, "*", color="gold", ms=12, mec="k")
+        ax.plot(*best, "*", color="gold", ms=12, mec="k", label="optimum")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=5,
+              frameon=False)  # fmt: skip
     ax.set_xlabel("y1 (m)")
     ax.set_ylabel("y2 (m)")
     ax.set_title(

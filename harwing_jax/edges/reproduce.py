@@ -224,36 +224,10 @@ def _stage_control(cfg: Config, main: FlutterReport, progress) -> tuple[dict, li
     return results, rows
 
 
-TIME_RUNS = (
-    (12.5, ("clipped", "passive")),
-    (15.5, ("clipped", "passive")),
-    (17.6, ("clipped", "mr-off", "mr-on", "lqg")),
-)
-"""(speed m/s, schemes): the paper's Figs. 4 and 6-10, then every scheme near the paper's
-clipped-optimal flutter speed of 17.6 m/s."""
+def _stage_time_figures(cfg: Config, out: pathlib.Path, arrays: dict | None = None):
+    from .reproduce_time import stage_time_figures
 
-
-def _stage_time_figures(cfg: Config, out: pathlib.Path):
-    """Tip histories (uncontrolled beneath) and damper forces of TIME_RUNS."""
-    from ..services.timedomain import simulate
-    from .plots_time import save_time_figures
-
-    figs = []
-    for speed, schemes in TIME_RUNS:
-        base = simulate(cfg, speed, "none").history
-        for name in schemes:
-            run = simulate(cfg, speed, name)
-            figs += save_time_figures(
-                out / f"time_{name}_{speed:g}",
-                run.history,
-                base,
-                control=name,
-                speed=speed,
-                lever_arm=float(cfg.dampers.lever_arm),
-                title=cfg.name,
-                verdict=run.verdict,
-            )
-    return figs
+    return stage_time_figures(cfg, out, arrays)
 
 
 def _stage_design(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
@@ -378,16 +352,29 @@ def reproduce(
     stage(3)
     figs, arrays = _stage_figures(cfg, literal, reports, out, quick)
     stage(4)
-    figs += _stage_time_figures(cfg, out)
+    figs += _stage_time_figures(cfg, out, arrays)
     stage(5)
     maps, map_figs, map_text = _stage_maps(cfg, out, progress, quick)
     results["stability_maps"] = maps
+    for name, m in (maps.get("maps") or {}).items():
+        key = name.replace("-", "_")
+        arrays[f"map_{key}_growth_rate_per_s"] = np.array(m["growth_rate_per_s"], float)
+        arrays[f"map_{key}_speeds_m_s"] = np.asarray(m["speeds_m_s"], float)
+        arrays[f"map_{key}_amplitudes_deg"] = np.asarray(m["amplitudes_deg"], float)
     stage(6)
     design, design_figs, design_text = _stage_design(cfg, out, progress, quick)
     results["design"] = design
     stage(7)
     semi, semi_figs, semi_text = _stage_semi_active(cfg, out, progress, quick)
     results["semi_active_design"] = semi
+    for name, r in semi.items():
+        if isinstance(r, dict) and r.get("landscape"):
+            key = name.replace("-", "_")
+            land = r["landscape"]["boundary_m_s"]
+            arrays[f"semi_active_{key}_landscape_y_m"] = np.asarray(r["landscape"]["y_m"])
+            arrays[f"semi_active_{key}_landscape_m_s"] = np.array(
+                [[np.nan if v is None else v for v in row] for row in land], float
+            )
     figs += map_figs + design_figs + semi_figs
     cal = results["calibration"]
     sections = [
