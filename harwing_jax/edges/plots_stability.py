@@ -23,8 +23,7 @@ __all__ = [
 _LINEAR_STYLE = {
     "none": ("0.3", "--"),
     "passive": ("tab:brown", ":"),
-    "lqg": ("tab:purple", "-."),
-    "lqg-scheduled": ("tab:olive", "-."),
+    "active": ("tab:purple", "-."),
 }
 SCHEME_STYLE = {
     "clipped": ("tab:blue", "clipped-optimal (MR)"),
@@ -32,8 +31,7 @@ SCHEME_STYLE = {
     "mr-on": ("tab:green", "MR at Vmax"),
     "none": ("0.3", "uncontrolled"),
     "passive": ("tab:brown", "passive viscous"),
-    "lqg": ("tab:purple", "active LQG"),
-    "lqg-scheduled": ("tab:olive", "active LQG, scheduled"),
+    "active": ("tab:purple", "active LQG"),
 }
 """Colour and words of each scheme on every stability figure: a scheme keeps its colour, and
 the legend speaks of 0 V and Vmax, not of code names."""

@@ -136,7 +136,7 @@ def save_time_figures(
         )
     }
     if np.asarray(history.moment).shape[1] and control != "none":
-        unit = "N m" if control.startswith("lqg") else "V"
+        unit = "N m" if control == "active" else "V"
         figures["damper_forces.png"] = damper_figure(
             history, lever_arm=lever_arm, title=head, unit=unit
         )

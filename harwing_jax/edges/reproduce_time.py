@@ -15,7 +15,7 @@ __all__ = ["TIME_RUNS", "stage_time_figures"]
 TIME_RUNS = (
     (12.5, ("clipped", "passive")),
     (15.5, ("clipped", "passive")),
-    (17.6, ("clipped", "mr-off", "mr-on", "lqg")),
+    (17.6, ("clipped", "mr-off", "mr-on", "active")),
 )
 """(speed m/s, schemes): the paper's Figs. 4 and 6-10, then every scheme near the paper's
 clipped-optimal flutter speed of 17.6 m/s."""

@@ -194,26 +194,3 @@ def _bounds(name, value, default, lo, hi, unit, open_lo=False) -> tuple[float, f
             f"{left}{lo:g}, {hi:g}] {unit}"
         )
     return a, b
-
-
-def _count(name: str, value, hi: int, lo: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
-        raise ValueError(f"{name} = {value!r} is invalid: an integer in [{lo}, {hi}]")
-    return int(value)
-
-
-def _bounds(name, value, default, lo, hi, unit, open_lo=False) -> tuple[float, float]:
-    if value is None:
-        value = default
-    try:
-        a, b = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: give two numbers, lowest and highest ({unit})") from None
-    low_ok = (a > lo) if open_lo else (a >= lo)
-    if not (math.isfinite(a) and math.isfinite(b) and low_ok and b <= hi and a < b):
-        left = "(" if open_lo else "["
-        raise ValueError(
-            f"{name} = ({a:g}, {b:g}) is invalid: need lowest < highest, both within "
-            f"{left}{lo:g}, {hi:g}] {unit}"
-        )
-    return a, b
