@@ -69,3 +69,25 @@ def test_the_python_api_turns_the_compilation_cache_on_unless_told_not_to(tmp_pa
     env = {k: v for k, v in os.environ.items() if not k.startswith("HARWING_")}
     assert _cache_dir_after_import({**env, "HARWING_CACHE_DIR": str(tmp_path)}) == str(tmp_path)
     assert _cache_dir_after_import({**env, "HARWING_NO_CACHE": "1"}) == "None"
+
+
+def test_every_report_figure_has_its_own_caption_and_the_papers_figure():
+    from harwing_jax.edges.report_writer import caption_of
+
+    paper = {
+        "fig3/real_part.png": "Fig. 3(a)",
+        "fig3/root_locus.png": "Fig. 3(b)",
+        "time_clipped_12.5/tip_histories.png": "Figs. 4 and 6",
+        "time_clipped_15.5/tip_histories.png": "Fig. 7",
+        "time_clipped_15.5/damper_forces.png": "Fig. 8",
+        "time_passive_12.5/tip_histories.png": "Fig. 9",
+        "time_passive_15.5/tip_histories.png": "Fig. 10",
+    }
+    for path, fig in paper.items():
+        assert caption_of(path).paper == fig, path
+    ours = ["time_mr-on_17.6/tip_histories.png", "semi_active_mr-on/histories.png",
+            "stability/growth_clipped.png", "design/objective_map.png"]  # fmt: skip
+    texts = [caption_of(p).text for p in ours]
+    assert len(set(texts)) == len(texts)  # no figure borrows another's caption
+    assert all(caption_of(p).paper == "" for p in ours)
+    assert "17.6" in texts[0] and "between their boundaries" in texts[1]

@@ -104,8 +104,9 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
     (
         "damper_forces.png",
         Caption(
-            "Per damper: the delivered force with the LQG's desired force (dashed; clipped to "
-            "the panel where the damper cannot deliver it) and the command beneath, for the run "
+            "Per damper: the delivered force, the LQG's desired force where the scheme has "
+            "one (dashed; clipped to the panel where the damper cannot deliver it), and the "
+            "command beneath (V for an MR damper, N m for the ideal actuator), for the run "
             "above."
         ),
     ),
@@ -165,7 +166,7 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
         ),
     ),
     (
-        "histories.png",
+        "/histories.png",
         Caption(
             "Both layouts at a speed between their boundaries: the paper's does not decay, the "
             "optimised one does."

@@ -248,7 +248,10 @@ def _stage_design(cfg: Config, out: pathlib.Path, progress, quick: bool = False)
 
     def cells(d):
         y = ", ".join(f"{v:.3f}" for v in d.damper_positions_m)
-        c = ", ".join(f"{v:.3f}" for v in d.viscous_size)
+        c = ", ".join(
+            f"{v:.3f}" if need else "not needed"
+            for v, need in zip(d.viscous_size, d.damper_needed, strict=True)
+        )
         return f"{y} | {c} | {fmt(d.flutter_speed_m_s, 6)}"
 
     text = "\n".join(
