@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
         "number, with the version, commit, date, machine and run time; also as "
         "result.json), config.toml, arrays.npz, and the figures in fig3/, literal/, "
         "time_*/, stability/, design/, semi_active_*/; prints the comparison table. The "
-        "full run takes about 12 minutes on 2 cores, --quick a few.",
+        "full run takes about 17 minutes and 2.9 GB on 2 cores, --quick about 7 minutes.",
     )
     add_common(p)
     p.add_argument(
