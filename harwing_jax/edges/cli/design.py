@@ -176,7 +176,10 @@ def cmd_optimize(args) -> dict:
     if given:
         whom = "the semi-active-speed objective" if semi_active else "this objective"
         use = "" if semi_active else " (they belong to --objective semi-active-speed)"
-        raise ValueError(f"{', '.join(given)}: {whom} has no use for them{use}")
+        if not semi_active and len(given) == 1:
+            use = " (it belongs to --objective semi-active-speed)"
+        them = "it" if len(given) == 1 else "them"
+        raise ValueError(f"{', '.join(given)}: {whom} has no use for {them}{use}")
     cfg = load(args)
     if semi_active:
         return _semi_active(args, cfg)
