@@ -36,15 +36,6 @@ def soft_wing(cfg: Config) -> Config:
     )
 
 
-def _with_layout(cfg: Config, d: dict) -> Config:
-    dampers = dataclasses.replace(
-        cfg.dampers,
-        positions=tuple(d["damper_positions_m"]),
-        lever_arm=float(d["lever_arm_m"]),
-    )
-    return dataclasses.replace(cfg, dampers=dampers)
-
-
 def _layout_cell(d: dict) -> str:
     where = ", ".join(f"{p:.3f}" for p in d["damper_positions_m"])
     return f"({where}) m, {d['lever_arm_m']:.3f} m"
@@ -70,6 +61,7 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
     search = QUICK if quick else SEARCH
     schemes = SCHEMES[:1] if quick else SCHEMES
     from ..services.design import semi_active_design
+    from ..services.design.semi_active_request import with_layout
     from ..services.timedomain import simulate
     from ..simulate import end_index
     from .io import write_figure
@@ -114,7 +106,10 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
             speed = 0.5 * (a + b)  # between the boundaries: one layout decays, one does not
             runs = {}
             for which, label in (("paper", "paper layout"), ("optimized", "optimised layout")):
-                r = simulate(_with_layout(soft, result[which]), speed, name)
+                d = result[which]
+                r = simulate(
+                    with_layout(soft, d["damper_positions_m"], d["lever_arm_m"]), speed, name
+                )
                 h = r.history
                 end = int(end_index(h)) + 1  # a diverged run's held states are not drawn
                 runs[label] = (np.asarray(h.t)[:end], np.asarray(h.energy)[:end],

@@ -24,7 +24,7 @@ from ..api import flutter
 from ..prepare import check_devices, check_speed, resolve_scheme, resolve_search, state_count
 from ..resources import check_memory
 
-__all__ = ["MAX_STARTS", "MAX_STEPS", "DesignRequest", "parse_variables"]
+__all__ = ["MAX_STARTS", "MAX_STEPS", "DesignRequest", "check_count", "parse_variables"]
 
 MAX_STARTS = 64
 MAX_STEPS = 10000
@@ -43,9 +43,10 @@ def parse_variables(text) -> tuple[str, ...]:
     return tuple(n for n in VARIABLES if n in names)
 
 
-def _count(name: str, value, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 1 <= value <= hi:
-        raise ValueError(f"{name} = {value!r} is invalid: an integer in [1, {hi}]")
+def check_count(name: str, value, hi: int, lo: int = 1) -> int:
+    """An integer in [lo, hi]; ValueError naming ``name`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+        raise ValueError(f"{name} = {value!r} is invalid: an integer in [{lo}, {hi}]")
     return int(value)
 
 
@@ -155,8 +156,10 @@ class DesignRequest:
                 f"method: {method!r}{why} is invalid for the {obj.name} objective; allowed: "
                 f"{', '.join(obj.methods)}"
             )
-        starts = _count("starts", obj.default_starts if starts is None else starts, MAX_STARTS)
-        steps = _count("steps", obj.default_steps if steps is None else steps, MAX_STEPS)
+        starts = check_count(
+            "starts", obj.default_starts if starts is None else starts, MAX_STARTS
+        )
+        steps = check_count("steps", obj.default_steps if steps is None else steps, MAX_STEPS)
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
             raise ValueError(f"seed = {seed!r} is invalid: an integer >= 0")
         devices = check_devices(devices)

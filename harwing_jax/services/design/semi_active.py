@@ -32,7 +32,7 @@ from ..prepare import host_only
 from ..stability_map import MAX_SIZES, stability_map
 from ..timedomain import BISECTION_TOLERANCE, semi_active_flutter
 from .semi_active_report import Boundary, SemiActiveDesignReport, layout_dict
-from .semi_active_request import SemiActiveRequest
+from .semi_active_request import SemiActiveRequest, with_layout
 
 __all__ = ["ROBUST_AMPLITUDES", "semi_active_design"]
 
@@ -48,7 +48,6 @@ class _Evaluator:
         self.request = request
         self.cache: dict[tuple, Boundary] = {}
         self.runs = 0
-        self.seconds = 0.0
 
     @staticmethod
     def key(positions, lever) -> tuple:
@@ -64,7 +63,6 @@ class _Evaluator:
         ]
         sizes = [req.size] * len(layouts) if sizes is None else list(sizes)
         found: dict[int, Boundary] = {}
-        started = time.perf_counter()
         for at in range(0, len(todo), MAX_SIZES):
             part = todo[at : at + MAX_SIZES]
             positions = np.asarray([layouts[i][0] for i in part], float)
@@ -76,7 +74,6 @@ class _Evaluator:
             self.runs += m.runs
             for j, i in enumerate(part):
                 found[i] = Boundary(m.boundary_m_s[j], m.outcome[j], m.reason[j])
-        self.seconds += time.perf_counter() - started
         out = []
         for i, (p, r) in enumerate(layouts):
             if i in found:
@@ -123,7 +120,9 @@ def _first_starts(request, landscape, rng) -> list[tuple[str, np.ndarray]]:
             if all(np.max(np.abs(x - s)) > 1e-9 for _, s in first):
                 first.append((f"landscape cell ({y[i]:.3g}, {y[j]:.3g}) m", x))
     k = request.starts - len(first)
-    if k > 0:  # a Latin hypercube: one point per stratum of every variable
+    # a Latin hypercube on the request's own box (design.starts.latin_starts spreads over
+    # a DesignSpace, whose positions span the whole wing, not --position-bounds)
+    if k > 0:
         dim = request.lower.shape[0]
         cells = np.stack([rng.permutation(k) for _ in range(dim)], axis=1)
         for row in (cells + rng.uniform(size=(k, dim))) / k:
@@ -294,7 +293,7 @@ def semi_active_design(
     at_best, at_paper = evaluate([(positions, lever), paper])
     say("semi-active-speed: the winner verified by its own bisection (semi_active_flutter)")
     alone = semi_active_flutter(
-        request.with_layout(positions, lever), request.control,
+        with_layout(request.cfg, positions, lever), request.control,
         speed_min=float(request.speeds[0]), speed_max=float(request.speeds[-1]),
         n_grid=int(request.speeds.size),
     )  # fmt: skip

@@ -14,8 +14,9 @@ from ...design.registry import objective_named
 from ...params import Config
 from ..prepare import resolve_scheme
 from ..timedomain import reference_speed
+from .request import check_count, parse_variables
 
-__all__ = ["LEVER_BOUNDS", "MAX_STARTS", "SPEED_SPAN", "SemiActiveRequest"]
+__all__ = ["LEVER_BOUNDS", "MAX_STARTS", "SPEED_SPAN", "SemiActiveRequest", "with_layout"]
 
 LEVER_BOUNDS = (0.1, 0.3)
 """m: the default box of the lever arm (the paper's 0.2 m in its middle)."""
@@ -91,23 +92,13 @@ class SemiActiveRequest:
                 "aileron motion, so the layout cannot change the boundary; set "
                 "model.n_aileron >= 2"
             )
-        if variables is None:
-            variables = obj.default_variables
-        names = (
-            [v.strip() for v in variables.split(",")]
-            if isinstance(variables, str)
-            else list(variables)
-        )
-        if (
-            not names
-            or any(v not in obj.variables for v in names)
-            or len(set(names)) != len(names)
-        ):
+        variables = parse_variables(obj.default_variables if variables is None else variables)
+        outside = [v for v in variables if v not in obj.variables]
+        if outside:
             raise ValueError(
-                f"variables: {','.join(map(str, names)) or '(none)'} is invalid for the "
-                f"{obj.name} objective: a comma-separated list of {', '.join(obj.variables)}"
+                f"variables: {', '.join(outside)} cannot be moved by the {obj.name} objective; "
+                f"allowed: {', '.join(obj.variables)}"
             )
-        variables = tuple(v for v in obj.variables if v in names)
         span = float(cfg.wing.semispan)
         plo, phi = _bounds("position_bounds", position_bounds, (0.0, span), 0.0, span, "m")
         llo, lhi = _bounds(
@@ -120,8 +111,10 @@ class SemiActiveRequest:
         if "lever_arm" in variables:
             lower.append(llo)
             upper.append(lhi)
-        starts = _count("starts", obj.default_starts if starts is None else starts, MAX_STARTS)
-        steps = _count("steps", obj.default_steps if steps is None else steps, 200)
+        starts = check_count(
+            "starts", obj.default_starts if starts is None else starts, MAX_STARTS
+        )
+        steps = check_count("steps", obj.default_steps if steps is None else steps, 200)
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
             raise ValueError(f"seed = {seed!r} is invalid: an integer >= 0")
         two = n == 2 and "positions" in variables
@@ -131,7 +124,7 @@ class SemiActiveRequest:
                 raise ValueError(
                     "landscape: a map over (y1, y2) needs two dampers whose positions move"
                 )
-            landscape = _count("landscape", landscape, 10, lo=2)  # 55 layouts at 10: one map
+            landscape = check_count("landscape", landscape, 10, lo=2)  # 55 layouts at 10: one map
         sim = cfg.simulation
         by, size = ("energy", sim.initial_energy) if sim.initial_energy is not None else (
             "aileron", sim.initial_aileron_deg)  # fmt: skip
@@ -165,18 +158,13 @@ class SemiActiveRequest:
         span = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
         return np.clip((np.asarray(parts, float) - self.lower) / span, 0.0, 1.0)
 
-    def with_layout(self, positions, lever, **simulation) -> Config:
-        d = dataclasses.replace(
-            self.cfg.dampers, positions=tuple(float(p) for p in positions), lever_arm=float(lever)
-        )
-        sim = dataclasses.replace(self.cfg.simulation, **simulation)
-        return dataclasses.replace(self.cfg, dampers=d, simulation=sim)
 
-
-def _count(name: str, value, hi: int, lo: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
-        raise ValueError(f"{name} = {value!r} is invalid: an integer in [{lo}, {hi}]")
-    return int(value)
+def with_layout(cfg: Config, positions, lever) -> Config:
+    """``cfg`` with its dampers at ``positions`` (m) on the lever arm ``lever`` (m)."""
+    d = dataclasses.replace(
+        cfg.dampers, positions=tuple(float(p) for p in positions), lever_arm=float(lever)
+    )
+    return dataclasses.replace(cfg, dampers=d)
 
 
 def _bounds(name, value, default, lo, hi, unit, open_lo=False) -> tuple[float, float]:
