@@ -13,7 +13,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from harwing_jax import presets  # noqa: E402
-from harwing_jax.edges.plots import save_sweep_figures  # noqa: E402
+from harwing_jax.edges.figures.sweeps import save_sweep_figures  # noqa: E402
 from harwing_jax.services import api  # noqa: E402
 from harwing_jax.services.sweep import sweep  # noqa: E402
 

@@ -23,7 +23,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from harwing_jax import presets  # noqa: E402
-from harwing_jax.edges.plots_stability import save_stability_figures  # noqa: E402
+from harwing_jax.edges.figures.stability import save_stability_figures  # noqa: E402
 from harwing_jax.services import api  # noqa: E402
 from harwing_jax.services.describing import describing_boundary  # noqa: E402
 from harwing_jax.services.stability_map import stability_map  # noqa: E402

@@ -412,10 +412,13 @@ def test_numerics_do_not_import_the_configuration_layer(layer):
             assert "edges" not in name and "programs" not in name, (path, name)
 
 
-def test_plots_import_no_jax():
-    names = _imports(PACKAGE / "edges" / "plots.py")
-    assert not any(n == "jax" or n.startswith("jax.") for n in names)
-    assert "matplotlib.pyplot" not in names
+@pytest.mark.parametrize(
+    "path", sorted((PACKAGE / "edges" / "figures").glob("*.py")), ids=lambda p: p.name
+)
+def test_figures_import_no_jax(path):
+    names = _imports(path)
+    assert not any(n == "jax" or n.startswith("jax.") for n in names), path
+    assert "matplotlib.pyplot" not in names, path
 
 
 def test_no_module_is_longer_than_450_lines():

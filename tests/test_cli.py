@@ -68,6 +68,16 @@ def sweep_run(tmp_path_factory):
     return out, harwing_ok("sweep", "--speeds", "5", "20", "61", "--out", str(out), "--json")
 
 
+class _NoSoftWing:
+    """The soft-wing stages of the report, left out (tested on their own)."""
+
+    def join(self):
+        return {"design": ({}, [], ""), "semi_active": ({}, [], "")}
+
+    def stop(self):
+        pass
+
+
 @pytest.fixture(scope="module")
 def reproduce_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
@@ -78,14 +88,13 @@ def reproduce_run(tmp_path_factory):
     # compiled programs are already warm; the time-history figures are those of `simulate
     # --out` (tests/test_control_schemes.py). They are left out here to keep the suite
     # within its time.
-    from harwing_jax.edges import reproduce
+    from harwing_jax.edges.report import reproduce
     from harwing_jax.services import runner
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(reproduce, "_stage_design", lambda *args: ({}, [], ""))
-        mp.setattr(reproduce, "_stage_maps", lambda *args: ({}, [], ""))
-        mp.setattr(reproduce, "_stage_semi_active", lambda *args: ({}, [], ""))
-        mp.setattr(reproduce, "_stage_time_figures", lambda *args: [])
+        mp.setattr(reproduce, "start_soft_wing", lambda *args: _NoSoftWing())
+        mp.setattr(reproduce, "stage_maps", lambda *args: ({}, [], ""))
+        mp.setattr(reproduce, "stage_time_histories", lambda *args: [])
         # 1 s runs are marginal by the rule of tests/test_stability_map.py far more often
         # than 8 s ones; its 4 s reruns would double this fixture (data/semi_active_pins.json)
         mp.setattr(runner, "MARGINAL_CHANGE", 0.0)
@@ -435,23 +444,53 @@ def test_reproduce_control_stage_without_an_uncontrolled_flutter_point(monkeypat
     """A configuration that does not flutter in its range has no speed to fix the active
     design at: that row is empty, the text says n/a, and nothing raises. The MR bisections
     are stubbed (they are not what is checked here)."""
-    from harwing_jax.edges import reproduce
+    from harwing_jax.edges.report import control as reproduce
     from harwing_jax.services import timedomain
 
-    class NoPoint:
-        flutter_speed_m_s = None
-
-    monkeypatch.setattr(timedomain, "semi_active_flutter", lambda cfg, name: NoPoint())
-    monkeypatch.setattr(reproduce.dataclasses, "asdict", lambda v: {})
+    monkeypatch.setattr(timedomain, "semi_active_flutter", lambda cfg, name: None)
+    monkeypatch.setattr(reproduce.dataclasses, "asdict", lambda v: {"flutter_speed_m_s": None})
     cfg = load_config(sets=["flutter.speed_max=8"])
     main = api.flutter(cfg)
     assert not main.found
-    results, rows = reproduce._stage_control(cfg, main, lambda msg: None)
+    results, rows = reproduce.stage_control(cfg, main, lambda msg: None)
     assert results["active_fixed_design"] is None
     fixed_row = [r for r in rows if "design fixed" in r.quantity][0]
     assert fixed_row.value is None
     assert "n/a m/s" in rows[0].reason
     assert results["passive"] == api.flutter(cfg, "passive").to_dict()
+
+
+def test_reproduce_mr_rows_are_the_maps_rows_at_the_configured_amplitude():
+    """The MR flutter speeds of the table are the stability map's row at the configured
+    amplitude and eigenvector (the same runs; the map's boundary is checked against the
+    bisection in tests/test_stability_map.py); a map without that row gives none, and the
+    row is then bisected on its own."""
+    from harwing_jax.edges.report import control
+
+    cfg = load_config()
+    mode = cfg.simulation.initial_mode
+    m = {
+        "control": "clipped",
+        "initial_mode": mode,
+        "amplitudes_deg": [3.0, 10.0],
+        "speeds_m_s": [10.0, 14.0],
+        "growth_rate_per_s": [[-1.0, 1.0], [-2.0, 2.0]],
+        "boundary_m_s": [12.0, 13.0],
+        "bracket_m_s": [[11.99, 12.01], [12.99, 13.01]],
+        "reason": ["found", "found"],
+    }
+    row = control.map_row(cfg, m)
+    assert row["flutter_speed_m_s"] == 13.0 and row["bracket_m_s"] == [12.99, 13.01]
+    assert row["growth_rates_per_s"] == [-2.0, 2.0] and "10 deg row" in row["computed_by"]
+
+    def changed(**sim):
+        return dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, **sim))
+
+    assert control.map_row(changed(initial_aileron_deg=5.0), m) is None
+    assert control.map_row(cfg, {**m, "initial_mode": "other"}) is None
+    assert control.map_row(cfg, {**m, "boundary_m_s": [12.0, None]}) is None
+    assert control.map_row(changed(initial_energy=1.0), m) is None
+    assert control.map_row(cfg, None) is None
 
 
 def test_reproduce_semi_active_speeds_hold_their_pins(reproduce_run):
@@ -637,7 +676,7 @@ def test_second_config_is_invalid(tmp_path):
 
 
 def test_reproduce_without_json_prints_the_table(reproduce_run, tmp_path):
-    from harwing_jax.edges.reproduce_table import summary_text
+    from harwing_jax.edges.report.table import summary_text
 
     _, r = reproduce_run
     text = summary_text(r)

@@ -306,10 +306,10 @@ def test_a_first_try_with_no_options_runs_the_sizes_and_says_so():
 
 
 def test_reproduce_design_section(soft, tmp_path):
-    from harwing_jax.edges import reproduce
+    from harwing_jax.edges.report import design
 
     cfg = hw.load_config("hu-zhou-2007")
-    result, figures, text = reproduce._stage_design(cfg, tmp_path, None)
+    result, figures, text = design.stage_design(cfg, tmp_path, None)
     assert result["optimized"]["flutter_speed_m_s"] > result["initial"]["flutter_speed_m_s"]
     assert "## Optimised design" in text and "| optimised |" in text
     assert {f.name for f in figures} == {

@@ -6,7 +6,7 @@ from __future__ import annotations
 import types
 
 from harwing_jax.edges.cli.design import _summary
-from harwing_jax.edges.plots_design import layout_figure
+from harwing_jax.edges.figures.design import layout_figure
 from harwing_jax.services.design.report import NEGLIGIBLE_SIZE, DesignResult
 
 

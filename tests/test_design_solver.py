@@ -107,7 +107,7 @@ def test_one_start_reaches_the_slsqp_optimum_at_a_kkt_point(soft, one_start):
     """From the paper layout the SQP converges to the optimum SciPy's SLSQP reaches on this
     code's exact gradient (to 1e-6 in flutter speed), with the budget and the second size
     active and positive multipliers."""
-    from harwing_jax.edges.benchmark_optimize import exact_gradient_slsqp
+    from harwing_jax.edges.benchmark.optimize import exact_gradient_slsqp
 
     rep = one_start
     start = rep.starts[0]

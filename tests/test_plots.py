@@ -1,4 +1,4 @@
-"""Smoke tests of harwing_jax.edges.plots on a small analytic sweep (no JAX, no model)."""
+"""Smoke tests of harwing_jax.edges.figures.sweeps on a small analytic sweep (no JAX, no model)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from harwing_jax.edges import plots
+from harwing_jax.edges.figures import sweeps as plots
 
 SPEEDS = np.linspace(0.0, 10.0, 41)
 SPLIT = 4.0  # below it mode B is a pair of real roots, above it oscillatory

@@ -72,7 +72,7 @@ def test_the_python_api_turns_the_compilation_cache_on_unless_told_not_to(tmp_pa
 
 
 def test_every_report_figure_has_its_own_caption_and_the_papers_figure():
-    from harwing_jax.edges.report_writer import caption_of
+    from harwing_jax.edges.report.writer import caption_of
 
     paper = {
         "fig3/real_part.png": "Fig. 3(a)",

@@ -18,7 +18,7 @@ import pytest
 
 from harwing_jax import presets, programs
 from harwing_jax.config import load_config
-from harwing_jax.edges.plots_time import computed
+from harwing_jax.edges.figures.time_histories import computed
 from harwing_jax.services import api, timedomain
 from harwing_jax.services.describing import describing_boundary
 from harwing_jax.services.initial_condition import initial_condition
@@ -228,7 +228,7 @@ def test_the_reproduce_stage_maps_and_tabulates_both_readings(monkeypatch, tmp_p
     """The stage of `harwing reproduce` on a cheap problem (the linear scheme, 4 s runs,
     the grid of the command-line test above): a map under the configured reading, the
     other reading at 10 deg, a table row per scheme and the figures."""
-    from harwing_jax.edges import reproduce_maps
+    from harwing_jax.edges.report import maps as reproduce_maps
 
     monkeypatch.setattr(reproduce_maps, "SCHEMES", ("none",))
     monkeypatch.setattr(reproduce_maps, "AMPLITUDES", (1.0, 20.0))

@@ -34,9 +34,12 @@ __all__ = [
     "stability_map",
 ]
 
-CHUNK = 32
-"""Runs per batched call of the map's grid (the last chunk padded): one compiled shape
-whatever the grid, and progress between chunks."""
+CHUNK = 8
+"""Runs per batched call of the map's grid and its k-section (the last chunk padded): one
+compiled shape whatever the grid, and progress between chunks. Small, because on the CPU a
+vmapped batch costs in proportion to its members (they share one core and wait for the
+slowest), so padding and extra k-section points are paid in full: MR at 0 V over 2 x 7
+runs took 2.57 s in chunks of 32, 1.53 s in 16 and 1.07 s in 8 (2 cores, warm)."""
 
 MAX_RUNS = 20_000
 """Most runs one map may ask for (grid and refinement together)."""

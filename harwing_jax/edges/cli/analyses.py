@@ -88,7 +88,7 @@ def cmd_vary(args, cfg) -> dict:
     result["devices"] = args.devices
     if args.out:
         from ...config import parse_name
-        from ..plots import save_grid_figure, save_vary_figure
+        from ..figures.sweeps import save_grid_figure, save_vary_figure
 
         speeds = np.array([np.nan if v is None else v for v in rep.flutter_speed_m_s])
         arrays = {f"values_{i}": v for i, v in enumerate(axes.values())}
@@ -143,7 +143,7 @@ def cmd_sweep(args) -> dict:
     from ...config.validation import SPEED_LOWEST
     from ...services.api import flutter
     from ...services.sweep import mode_names, sweep
-    from ..plots import save_sweep_figures
+    from ..figures.sweeps import save_sweep_figures
 
     cfg = load(args)
     lo, hi, n = sweep_speeds(args, cfg)

@@ -204,7 +204,7 @@ def cmd_optimize(args) -> dict:
         result["flutter_speed_gain_m_s"] = gained[0] - gained[1]
     progress(_summary(rep))
     if args.out:
-        from ..plots_design import save_design_figures
+        from ..figures.design import save_design_figures
 
         grid = None
         time_domain = not rep.starts or args.objective == "time-energy"
@@ -277,7 +277,7 @@ def _semi_active(args, cfg) -> dict:
     if args.out:
         import numpy as np
 
-        from ..plots_semi_active import save_semi_active_figures
+        from ..figures.semi_active import save_semi_active_figures
 
         figures = save_semi_active_figures(args.out, result)
         result["figures"] = [f.name for f in figures]

@@ -135,7 +135,7 @@ def _semi_active(result: dict) -> str:
 def human(command: str, result: dict) -> str:
     """The result of ``command`` for a person."""
     if command == "reproduce":
-        from ..reproduce_table import summary_text
+        from ..report.table import summary_text
 
         return summary_text(result)
     if command == "flutter" and ("key" in result or "keys" in result):

@@ -39,7 +39,7 @@ def add_parsers(sub) -> None:
 
 
 def cmd_reproduce(args) -> dict:
-    from ..reproduce import reproduce
+    from ..report.reproduce import reproduce
 
     return reproduce(load(args), args.out, progress=progress, quick=args.quick)
 

@@ -95,7 +95,7 @@ def cmd_simulate(args) -> dict:
     )
     result = {"preset": cfg.name, **rep.to_dict()}
     if args.out:
-        from ..plots_time import save_time_figures
+        from ..figures.time_histories import save_time_figures
 
         base = None
         if args.control != "none":
@@ -130,7 +130,7 @@ def cmd_damper_loop(args) -> dict:
     from ...services.prepare import raise_for
     from ...simulate import damper_loop
     from ...simulate.loop_inputs import check_damper_loop_inputs, steps_per_cycle
-    from ..plots import save_damper_loop_figure
+    from ..figures.damper_loop import save_damper_loop_figure
 
     cfg = load(args)
 

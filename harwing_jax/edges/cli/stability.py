@@ -138,7 +138,7 @@ def cmd_stability_map(args) -> dict:
         )
         progress(f"{m.control} boundary (m/s) per {'deg' if by == 'aileron' else 'J'}: {shown}")
     if args.out:
-        from ..plots_stability import save_stability_figures
+        from ..figures.stability import save_stability_figures
 
         figures = save_stability_figures(
             args.out, [dataclasses.asdict(m) for m in maps], linear, title=cfg.name

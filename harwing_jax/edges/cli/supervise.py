@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 
-__all__ = ["lost_processes", "several_processes", "supervise"]
+__all__ = ["die_with_parent", "lost_processes", "several_processes", "supervise"]
 
 CHILD = "HARWING_SUPERVISED"
 """Set in the child's environment: it runs the command itself."""
@@ -57,7 +57,7 @@ def _command(argv: list[str]) -> str:
     return f"harwing {words[0]}" if words else "harwing"
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """In the child, before it runs: SIGKILL when this process ends. A supervisor killed
     outright (SIGKILL, which it cannot pass on) would otherwise leave its child in the run,
     its heartbeats still going, and the partners waiting on a process nobody watches.
@@ -80,7 +80,7 @@ def supervise(argv: list[str]) -> int:
         stderr=subprocess.PIPE,
         text=True,
         errors="replace",
-        preexec_fn=_die_with_parent,
+        preexec_fn=die_with_parent,
     )
     state = {"joined": False, "fatal": None, "native": [], "inside": False}
 

@@ -26,8 +26,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import ArrayLike
 
-from ..analysis.criteria import is_oscillatory as _oscillatory
-from .io import write_figure
+from ...analysis.criteria import is_oscillatory as _oscillatory
+from ..io import write_figure
 
 __all__ = [
     "real_part_figure",
@@ -35,10 +35,10 @@ __all__ = [
     "vg_figure",
     "vf_figure",
     "save_sweep_figures",
+    "finish_axes",
+    "save_grid_figure",
     "save_vary_figure",
     "vary_figure",
-    "damper_loop_figure",
-    "save_damper_loop_figure",
 ]
 
 _FIGSIZE = (6.4, 4.0)
@@ -132,7 +132,7 @@ def _mark_speed(ax: Axes, speed: float | None, name: str, ls: str) -> None:
     )
 
 
-def _finish(
+def finish_axes(
     fig: Figure, ax: Axes, title: str, xlabel: str, ylabel: str, legend: str | None
 ) -> Figure:
     """Labels, grid, title and (outside the frame, so it covers no data) the mode legend."""
@@ -186,7 +186,7 @@ def real_part_figure(
     ax.set_xlim(u[0], u[-1])
     _mark_speed(ax, flutter_speed, r"U_\mathrm{F}", "--")
     _mark_speed(ax, divergence_speed, r"U_\mathrm{D}", "-.")
-    return _finish(
+    return finish_axes(
         fig, ax, title, "Flow velocity (m/s)", "Real part of eigenvalue (1/s)", _legend_title(u)
     )
 
@@ -238,7 +238,9 @@ def root_locus_figure(
     ax.set_ylim(bottom=-0.02 * ax.get_ylim()[1])  # whole markers for the real roots
     if marked:
         ax.legend(fontsize=8, loc="lower left")
-    return _finish(fig, ax, title, "Real part of eigenvalue (1/s)", "Imaginary part (rad/s)", None)
+    return finish_axes(
+        fig, ax, title, "Real part of eigenvalue (1/s)", "Imaginary part (rad/s)", None
+    )
 
 
 def _upper_branch_figure(
@@ -259,7 +261,7 @@ def _upper_branch_figure(
             ax.plot(u, values[:, j], color=c, lw=1.5, label=labels.get(j), gid=f"branch {j}")
     ax.set_xlim(u[0], u[-1])
     _mark_speed(ax, flutter_speed, r"U_\mathrm{F}", "--")
-    return _finish(fig, ax, title, "Flow velocity (m/s)", ylabel, _legend_title(u))
+    return finish_axes(fig, ax, title, "Flow velocity (m/s)", ylabel, _legend_title(u))
 
 
 def vg_figure(
@@ -363,7 +365,7 @@ def vary_figure(
             label="no flutter point in the range",
         )
         ax.legend(fontsize=8, frameon=False)
-    return _finish(fig, ax, title, key, "Flutter speed (m/s)", None)
+    return finish_axes(fig, ax, title, key, "Flutter speed (m/s)", None)
 
 
 def save_vary_figure(
@@ -394,51 +396,3 @@ def save_grid_figure(
     ax.set_ylabel(labels[1])
     ax.set_title(title)
     return write_figure(pathlib.Path(out_dir) / "grid.png", fig, 130)
-
-
-def damper_loop_figure(results_by_voltage, *, title: str = "") -> Figure:
-    """Steady hysteresis loops of one MR damper (``harwing damper-loop``): force against
-    stroke and against stroke rate, one line per command voltage.
-
-    ``results_by_voltage`` maps a voltage (V) to a loop with the last cycle's ``x`` (m),
-    ``xdot`` (m/s), ``f`` (N) and its ``energy_per_cycle_j`` and ``peak_force_n``
-    (:class:`harwing_jax.simulate.DamperLoop`, or anything with those attributes).
-    """
-    if not results_by_voltage:
-        raise ValueError("results_by_voltage is empty: need at least one loop")
-    fig = Figure(figsize=(11.0, 4.4), layout="constrained")
-    ax_x, ax_v = fig.subplots(1, 2)
-    for v, r in sorted(results_by_voltage.items()):
-        x, xdot, f = (np.asarray(a, dtype=float) for a in (r.x, r.xdot, r.f))
-        energy, peak = float(r.energy_per_cycle_j), float(r.peak_force_n)
-        label = f"{float(v):g} V: {energy:.4g} J/cycle, peak |f| {peak:.2f} N"
-        (line,) = ax_x.plot(1e3 * x, f, lw=1.3, label=label, gid=f"{float(v):g} V")
-        ax_v.plot(xdot, f, lw=1.3, color=line.get_color(), gid=f"{float(v):g} V")
-    for ax in (ax_x, ax_v):
-        ax.axhline(0.0, color="k", lw=0.5, zorder=1)
-        ax.axvline(0.0, color="k", lw=0.5, zorder=1)
-    _finish(fig, ax_x, "", "Stroke x (mm)", "Damper force f (N)", None)
-    _finish(fig, ax_v, "", "Stroke rate dx/dt (m/s)", "Damper force f (N)", None)
-    # Below both panels: a small-stroke loop is a thin line through the middle of a panel.
-    fig.legend(
-        *ax_x.get_legend_handles_labels(),
-        loc="outside lower center",
-        ncol=min(3, len(results_by_voltage)),
-        fontsize=8,
-        frameon=False,
-        title="command voltage",
-        title_fontsize=8,
-    )
-    ax_x.set_title("force-displacement", fontsize=10)
-    ax_v.set_title("force-velocity", fontsize=10)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return fig
-
-
-def save_damper_loop_figure(
-    out_dir, results_by_voltage, *, title: str = "", dpi: int = 130
-) -> pathlib.Path:
-    """Write :func:`damper_loop_figure` as ``damper_loop.png``."""
-    fig = damper_loop_figure(results_by_voltage, title=title)
-    return write_figure(pathlib.Path(out_dir) / "damper_loop.png", fig, dpi)

@@ -1,6 +1,6 @@
 """Figures of stability maps: the boundary curves of several schemes over (speed, initial
 size), and each scheme's growth rates as a map. Figure objects, no pyplot (as
-:mod:`harwing_jax.edges.plots`)."""
+:mod:`harwing_jax.edges.figures.sweeps`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 from matplotlib.colors import SymLogNorm
 from matplotlib.figure import Figure
 
-from .io import write_figure
+from ..io import write_figure
 
 __all__ = [
     "SCHEME_STYLE",

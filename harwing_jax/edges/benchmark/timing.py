@@ -17,11 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import presets, programs
-from ..control import build_loop, scheme_named
-from ..programs import RunOptions
-from ..services.timedomain import initial_state
-from ..simulate import Integrator, replace_controller
+from ... import presets, programs
+from ...control import build_loop, scheme_named
+from ...programs import RunOptions
+from ...services.timedomain import initial_state
+from ...simulate import Integrator, replace_controller
 from . import baseline_numpy
 
 __all__ = [

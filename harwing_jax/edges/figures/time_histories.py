@@ -1,6 +1,7 @@
 """Figures of time-domain runs, laid out as the paper's Figs. 4, 6, 7, 9 and 10 (tip plunge,
 pitch and aileron against time, controlled over uncontrolled) and Fig. 8 (damper forces,
-desired forces and voltages). Like :mod:`harwing_jax.edges.plots`: Figure objects, no pyplot."""
+desired forces and voltages). Like :mod:`.sweeps`:
+Figure objects, no pyplot."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pathlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from .io import write_figure
+from ..io import write_figure
 
 __all__ = ["computed", "damper_figure", "save_time_figures", "tip_history_figure"]
 
@@ -121,7 +122,7 @@ def save_time_figures(
     verdict: str = "",
 ) -> list[pathlib.Path]:
     """``tip_histories.png`` and, with dampers, ``damper_forces.png`` under ``out_dir``."""
-    from .plots_stability import scheme_words
+    from .stability import scheme_words
 
     out = pathlib.Path(out_dir)
     words = scheme_words(control)

@@ -12,7 +12,7 @@ import pathlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from .io import write_figure
+from ..io import write_figure
 
 __all__ = ["history_figure", "layout_figure", "map_figure", "save_design_figures"]
 

@@ -1,7 +1,7 @@
 """`harwing benchmark`: this code against the NumPy/SciPy baseline, in one process.
 
-The baseline (:mod:`harwing_jax.edges.baseline_numpy`) is what a careful SciPy user would write on
-the same matrices this code solves: the state matrix of the modal lag realization (4 n_dof
+The baseline (:mod:`.baseline_numpy`) is what a careful SciPy user would write on the
+same matrices this code solves: the state matrix of the modal lag realization (4 n_dof
 states, the same crossing eigenvalues as the paper's 2 (n_dof + n_strips); see
 :mod:`harwing_jax.model.aeroelastic`) exported once as A0 + U A1 + U^2 A2,
 ``numpy.linalg.eigvals`` of the whole 0.5 m/s grid as one stacked call, the first sign change
@@ -12,7 +12,7 @@ ratio is reported. Every row is timed in pairs, baseline then this code, and rep
 median of the pairs' ratios beside the ratio of the least times; the machine's load average
 is printed before and after. Matrix export is never charged to the baseline.
 
-The ``optimize`` rows (:mod:`harwing_jax.edges.benchmark_optimize`) time the damper design
+The ``optimize`` rows (:mod:`harwing_jax.edges.benchmark.optimize`) time the damper design
 optimisation against SciPy's SLSQP, with finite differences (``optimize``) and driven by this
 code's exact gradient (``optimize_exact_gradient``), on the same problem from the same start.
 There each optimum's flutter speed must be the same by either side's flutter function, and
@@ -39,18 +39,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import presets, programs
-from ..analysis import critical_point
-from ..config import flat_float_keys, get_value, validate
-from ..control import build_loop, scheme_named
-from ..model import compact_lag
-from ..services import api
-from ..services.batch import vary, with_value
-from ..services.resources import grid_size
-from ..services.sweep import sweep
-from . import baseline_numpy, benchmark_optimize
-from .benchmark_scale import members_row, sharded_grid_row
-from .benchmark_time import (
+from ... import presets, programs
+from ...analysis import critical_point
+from ...config import flat_float_keys, get_value, validate
+from ...control import build_loop, scheme_named
+from ...model import compact_lag
+from ...services import api
+from ...services.batch import vary, with_value
+from ...services.resources import grid_size
+from ...services.sweep import sweep
+from . import baseline_numpy
+from . import optimize as benchmark_optimize
+from .scale import members_row, sharded_grid_row
+from .timing import (
     Paired,
     batched_time,
     closed_loop_run,
@@ -246,7 +247,7 @@ def _wall(cmd, env) -> tuple[float, str]:
 
 def _cold_start(repeats):
     """Whole-process wall times: ``harwing flutter --json`` with an empty cache, then (in
-    pairs) with the cache it left, against :mod:`harwing_jax.edges.baseline_numpy` run as a
+    pairs) with the cache it left, against :mod:`.baseline_numpy` run as a
     script on the exported matrices (the same modal ones). Each run's printed flutter
     speed is checked against the baseline's first before its time counts."""
     cfg = presets.hu_zhou_2007()

@@ -7,9 +7,9 @@ import pathlib
 
 import numpy as np
 
-from ..params import Config
+from ...params import Config
 
-__all__ = ["TIME_RUNS", "stage_time_figures"]
+__all__ = ["TIME_RUNS", "stage_time_histories"]
 
 
 TIME_RUNS = (
@@ -21,12 +21,12 @@ TIME_RUNS = (
 clipped-optimal flutter speed of 17.6 m/s."""
 
 
-def stage_time_figures(cfg: Config, out: pathlib.Path, arrays: dict | None = None):
+def stage_time_histories(cfg: Config, out: pathlib.Path, arrays: dict | None = None):
     """Tip histories (uncontrolled beneath) and damper forces of TIME_RUNS; their arrays
     (time, tip, moments, commands; the stopped part of a diverged run left out) into
     ``arrays`` under ``time_<scheme>_<speed>_*``."""
-    from ..services.timedomain import simulate
-    from .plots_time import computed, save_time_figures
+    from ...services.timedomain import simulate
+    from ..figures.time_histories import computed, save_time_figures
 
     figs = []
 

@@ -3,7 +3,7 @@ of calls, and a design grid split over 4 CPU devices against one.
 
 A CPU process shows several JAX devices only when told before JAX starts, so the sharded
 row runs this module as a script in a child process with ``JAX_NUM_CPU_DEVICES=4``
-(``python -m harwing_jax.edges.benchmark_scale N``); it prints one JSON object. Every
+(``python -m harwing_jax.edges.benchmark.scale N``); it prints one JSON object. Every
 pair is checked to agree before its times count.
 """
 
@@ -19,10 +19,10 @@ import jax
 import jax.tree_util as jtu
 import numpy as np
 
-from .. import presets, programs
-from ..services import batch
-from ..services.prepare import resolve_scheme, resolve_search
-from .benchmark_time import best_time, paired
+from ... import presets, programs
+from ...services import batch
+from ...services.prepare import resolve_scheme, resolve_search
+from .timing import best_time, paired
 
 __all__ = ["GRID_AXES", "members_row", "sharded_grid_row"]
 
@@ -116,7 +116,7 @@ def sharded_grid_row(n: int = 1024, repeats: int = 2, timeout: float = 1200) -> 
     """The design grid of about n members on 4 CPU devices against one, in a child
     process that shows 4 devices."""
     env = dict(os.environ, JAX_NUM_CPU_DEVICES="4")
-    cmd = [sys.executable, "-m", "harwing_jax.edges.benchmark_scale", str(n), str(repeats)]
+    cmd = [sys.executable, "-m", "harwing_jax.edges.benchmark.scale", str(n), str(repeats)]
     run = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
     if run.returncode != 0:
         raise RuntimeError(f"benchmark: the sharded grid failed: {run.stderr[-2000:]}")

@@ -11,7 +11,7 @@ import pathlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from .io import write_figure
+from ..io import write_figure
 
 __all__ = [
     "histories_figure",

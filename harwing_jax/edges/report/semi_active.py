@@ -10,7 +10,7 @@ import pathlib
 
 import numpy as np
 
-from ..params import Config
+from ...params import Config
 
 __all__ = ["DESIGN_WING", "SCHEMES", "SEARCH", "soft_wing", "stage_semi_active"]
 
@@ -60,12 +60,12 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
     alone with ``quick``)."""
     search = QUICK if quick else SEARCH
     schemes = SCHEMES[:1] if quick else SCHEMES
-    from ..services.design import semi_active_design
-    from ..services.design.semi_active_request import with_layout
-    from ..services.timedomain import simulate
-    from ..simulate import end_index
-    from .io import write_figure
-    from .plots_semi_active import histories_figure, save_semi_active_figures
+    from ...services.design import semi_active_design
+    from ...services.design.semi_active_request import with_layout
+    from ...services.timedomain import simulate
+    from ...simulate import end_index
+    from ..figures.semi_active import histories_figure, save_semi_active_figures
+    from ..io import write_figure
 
     if cfg.dampers.n_dampers != 2:
         return {"skipped": "the semi-active design section needs two dampers"}, [], ""

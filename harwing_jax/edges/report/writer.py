@@ -211,7 +211,7 @@ def provenance(seconds: float) -> dict:
     """Which code wrote the report, when, where and how long it took."""
     import jax
 
-    from .. import __version__
+    from ... import __version__
 
     return {
         "harwing_version": __version__,
@@ -289,7 +289,7 @@ _STYLE = (
 def write_report(out: pathlib.Path, title: str, sections: list[str], figures, prov: dict):
     """``report.md`` and ``report.html`` in ``out``; ``figures``: their paths (inside
     ``out``), in the order the reader meets them. Returns the two paths."""
-    from .io import write_text
+    from ..io import write_text
 
     out = pathlib.Path(out)
     head = [

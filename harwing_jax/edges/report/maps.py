@@ -8,7 +8,7 @@ import pathlib
 
 import numpy as np
 
-from ..params import Config
+from ...params import Config
 
 __all__ = ["AMPLITUDES", "SPEEDS", "stage_maps"]
 
@@ -30,8 +30,8 @@ QUICK = {"amplitudes": (3.0, 10.0), "speeds": (10.0, 34.0, 7)}
 def stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
     """(results, figures, markdown): the maps of SCHEMES under ``cfg``'s reading, and the
     boundary at 10 deg under the other reading."""
-    from ..services.stability_map import linear_flutter_speeds, stability_map
-    from .plots_stability import save_stability_figures
+    from ...services.stability_map import linear_flutter_speeds, stability_map
+    from ..figures.stability import save_stability_figures
 
     speeds = np.linspace(*(QUICK["speeds"] if quick else SPEEDS))
     amplitudes = QUICK["amplitudes"] if quick else AMPLITUDES
@@ -50,7 +50,7 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
         at_ten[name] = stability_map(other_cfg, name, speeds, [10.0], progress=progress)
     linear = linear_flutter_speeds(cfg)
     # the describing function's estimate of the MR dampers at constant voltage, for the figure
-    from ..services.describing import describing_boundary
+    from ...services.describing import describing_boundary
 
     described = {s: describing_boundary(cfg, s, list(amplitudes)) for s in ("mr-off", "mr-on")}
     estimates = {

@@ -20,13 +20,13 @@ moved, the passive flutter speed maximised with the total size within the config
   :func:`.baseline_numpy.design_multistart` run as a script (8 SLSQP starts, finite
   differences) on the exported matrices.
 
-Every pair is timed in turn (:func:`.benchmark_time.paired`), and each optimum is judged by
+Every pair is timed in turn (:func:`.timing.paired`), and each optimum is judged by
 both sides' flutter speed functions; the optima must agree to 1e-6 in flutter speed.
 
 :func:`optimize_row` runs the rows alone::
 
     python -c "import jax; jax.config.update('jax_enable_x64', True); \\
-        from harwing_jax.edges.benchmark_optimize import optimize_row; \\
+        from harwing_jax.edges.benchmark.optimize import optimize_row; \\
         print(optimize_row(quick=True))"
 """
 
@@ -46,16 +46,16 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .. import programs
-from ..config import load_config
-from ..control import scheme_named
-from ..design import DesignSpace
-from ..model import assemble, compact_lag, generalized_aero, structural_model
-from ..services import api
-from ..services.design import optimize
-from ..services.prepare import resolve_scheme, resolve_search
+from ... import programs
+from ...config import load_config
+from ...control import scheme_named
+from ...design import DesignSpace
+from ...model import assemble, compact_lag, generalized_aero, structural_model
+from ...services import api
+from ...services.design import optimize
+from ...services.prepare import resolve_scheme, resolve_search
 from . import baseline_numpy
-from .benchmark_time import paired
+from .timing import paired
 
 __all__ = ["BASELINES", "SETS", "exact_gradient_slsqp", "export", "optimize_row", "problem"]
 

@@ -1,0 +1,176 @@
+"""`harwing reproduce`: every stage of the report in turn, then the report written.
+
+Orchestration only: each section module of this package computes its own group of results
+from the public API (:mod:`harwing_jax.services`) and gives its rows, figures and text; this
+module runs them in the order their inputs need, shows stage k of N with an estimate, and
+assembles the report in the order a reader meets it (the comparison table first).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ... import presets
+from ...config import to_toml
+from ...params import Config
+from ..io import write_json, write_run
+from .control import stage_control
+from .maps import stage_maps
+from .paper import calibration_text, stage_benchmarks, stage_paper
+from .soft_wing import SoftWingStages
+from .soft_wing import start as start_soft_wing
+from .sweeps import stage_sweeps
+from .table import table_lines
+from .time_histories import stage_time_histories
+from .writer import provenance, write_report
+
+__all__ = ["STAGES", "reproduce"]
+
+STAGES = (
+    ("uncontrolled flutter, Table 1 read literally, calibration", 10, 10),
+    ("Goland wing and Hodges & Pierce typical section", 5, 5),
+    ("eigenvalue sweeps (Fig. 3)", 10, 3),
+    ("time histories (Figs. 4 and 6-10)", 40, 25),
+    ("stability maps over the initial amplitude", 120, 50),
+    ("linear and semi-active control (the paper's Table 2)", 10, 5),
+)
+"""(name, seconds of the full run, seconds of --quick) of the stages this process runs, in
+order, as measured on 2 cores from a cold compilation cache: what the progress estimates
+from. The control rows come after the maps because the MR rows are the maps' rows at the
+configured amplitude."""
+
+SOFT_WING = ("optimised passive design and semi-active placement (soft flexible aileron)", 440, 75)
+"""The soft-wing stages (:mod:`.soft_wing`), which run alongside the others in a second
+process where there are two CPUs (else after them, here)."""
+
+
+def _map_arrays(maps: dict, arrays: dict) -> None:
+    for name, m in (maps.get("maps") or {}).items():
+        key = name.replace("-", "_")
+        arrays[f"map_{key}_growth_rate_per_s"] = np.array(m["growth_rate_per_s"], float)
+        arrays[f"map_{key}_speeds_m_s"] = np.asarray(m["speeds_m_s"], float)
+        arrays[f"map_{key}_amplitudes_deg"] = np.asarray(m["amplitudes_deg"], float)
+
+
+def _landscape_arrays(semi: dict, arrays: dict) -> None:
+    for name, r in semi.items():
+        if isinstance(r, dict) and r.get("landscape"):
+            key = name.replace("-", "_")
+            land = r["landscape"]["boundary_m_s"]
+            arrays[f"semi_active_{key}_landscape_y_m"] = np.asarray(r["landscape"]["y_m"])
+            arrays[f"semi_active_{key}_landscape_m_s"] = np.array(
+                [[np.nan if v is None else v for v in row] for row in land], float
+            )
+
+
+def reproduce(
+    cfg: Config,
+    out: str | pathlib.Path,
+    progress: Callable[[str], None] = lambda msg: None,
+    quick: bool = False,
+) -> dict:
+    """Run every stage, write ``report.md``, ``report.html``, ``results.json`` (also as
+    ``result.json``), ``config.toml``, ``arrays.npz`` and the figures into ``out``, and
+    return the results. ``quick``: the same report on smaller grids."""
+    out = pathlib.Path(out)
+    began = time.perf_counter()
+    literal = presets.hu_zhou_2007_literal()
+    n = len(STAGES) + 1
+    left = [t[2] if quick else t[1] for t in STAGES]
+    soft_left = SOFT_WING[2] if quick else SOFT_WING[1]
+    soft = start_soft_wing(cfg, out, quick, progress)
+    alongside = isinstance(soft, SoftWingStages)
+    if alongside:
+        progress(f"stage {n} of {n}: {SOFT_WING[0]}, in a second process alongside")
+
+    def stage(k: int):
+        so_far = time.perf_counter() - began
+        rest = sum(left[k:])
+        rest = max(rest, soft_left - so_far) if alongside else rest + soft_left
+        progress(
+            f"stage {k + 1} of {n}: {STAGES[k][0]} (about {rest:.0f} s left, "
+            f"{so_far:.0f} s so far)"
+        )
+
+    try:
+        return _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside)
+    except BaseException:
+        soft.stop()
+        raise
+
+
+def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside) -> dict:
+    stage(0)
+    reports, results, rows = stage_paper(cfg, literal)
+    stage(1)
+    bench, bench_rows = stage_benchmarks()
+    results.update(bench)
+    stage(2)
+    figs, arrays = stage_sweeps(cfg, literal, reports, out, quick)
+    stage(3)
+    figs += stage_time_histories(cfg, out, arrays)
+    stage(4)
+    maps, map_figs, map_text = stage_maps(cfg, out, progress, quick)
+    results["stability_maps"] = maps
+    _map_arrays(maps, arrays)
+    stage(5)
+    control, control_rows = stage_control(cfg, reports[0], progress, maps.get("maps"))
+    results["control"] = control
+    rows += bench_rows + control_rows
+    n = len(STAGES) + 1
+    progress(
+        f"stage {n} of {n}: waiting for the soft-wing stages ({time.perf_counter() - began:.0f}"
+        " s so far)"
+        if alongside
+        else f"stage {n} of {n}: {SOFT_WING[0]}"
+    )
+    found = soft.join()
+    design, design_figs, design_text = found["design"]
+    results["design"] = design
+    semi, semi_figs, semi_text = found["semi_active"]
+    results["semi_active_design"] = semi
+    _landscape_arrays(semi, arrays)
+    figs += map_figs + design_figs + semi_figs
+    sections = [
+        f"Configuration: `{cfg.name}` (resolved in `config.toml`)"
+        + (", quick run: smaller grids and searches than the full report" if quick else "")
+        + ".",
+        "",
+        "## The paper's numbers and the benchmarks",
+        "",
+        *table_lines(rows),
+        "",
+        calibration_text(results["calibration"]),
+        "",
+        map_text,
+        design_text,
+        semi_text,
+    ]
+    result = {
+        "preset": cfg.name,
+        "quick": quick,
+        **results,
+        "table": [
+            {
+                "quantity": r.quantity,
+                "reference": r.reference,
+                "value": r.value,
+                "difference_percent": r.difference_percent,
+                "reason": r.reason,
+            }
+            for r in rows
+        ],
+        "report": "report.html",
+        "figures": [str(p.relative_to(out)) for p in figs],
+    }
+    prov = provenance(time.perf_counter() - began)
+    write_report(out, "harwing reproduce: Hu & Zhou (2007) and beyond", sections, figs, prov)
+    result["provenance"] = prov
+    write_run(out, result, to_toml(cfg), **arrays)
+    write_json(out / "results.json", {"harwing_version": prov["harwing_version"], **result})
+    progress(f"report.html and report.md written ({prov['run_time_s']:.0f} s)")
+    return result

@@ -1,0 +1,47 @@
+"""The report's soft-wing stages in a second process (harwing_jax.edges.report.soft_wing):
+results come back through it as the stages give them, its errors come back as the same kind
+of error in one line, and one CPU (or HARWING_REPORT_PROCESSES=1) keeps them here. The
+full stages are tested on their own (tests/test_design.py, tests/test_semi_active_design.py);
+three dampers make both skip at once, so that only the process is what is timed here."""
+
+import pathlib
+
+import pytest
+
+from harwing_jax.config import load_config
+from harwing_jax.edges.report import soft_wing
+
+THREE = ["dampers.positions=[1.0, 2.0, 4.0]", "dampers.viscous_size=5"]
+
+
+def test_results_come_back_from_the_second_process(tmp_path, monkeypatch):
+    monkeypatch.setattr(soft_wing, "parallel_cpus", lambda: 2)
+    monkeypatch.delenv("HARWING_REPORT_PROCESSES", raising=False)
+    cfg = load_config(sets=THREE)
+    heard = []
+    stages = soft_wing.start(cfg, tmp_path, True, heard.append)
+    assert isinstance(stages, soft_wing.SoftWingStages)
+    got = stages.join()
+    assert got == soft_wing.run_here(cfg, tmp_path, heard.append, True)
+    assert got["design"][0] == {"skipped": "the optimised-design section needs two dampers"}
+    assert not pathlib.Path(stages._dir.name).exists()  # its folder is cleaned up
+
+
+def test_an_error_of_the_second_process_is_raised_here_in_its_kind(tmp_path, monkeypatch):
+    monkeypatch.setattr(soft_wing, "parallel_cpus", lambda: 2)
+    monkeypatch.delenv("HARWING_REPORT_PROCESSES", raising=False)
+    monkeypatch.setattr(soft_wing, "to_toml", lambda cfg: "[wing]\nsemispan = -1.0\n")
+    stages = soft_wing.start(load_config(sets=THREE), tmp_path, True, print)
+    with pytest.raises(ValueError, match="semispan"):
+        stages.join()
+
+
+@pytest.mark.parametrize("cpus, variable", [(1, None), (2, "1")])
+def test_one_cpu_or_the_variable_keeps_the_stages_here(cpus, variable, monkeypatch):
+    monkeypatch.setattr(soft_wing, "parallel_cpus", lambda: cpus)
+    if variable is None:
+        monkeypatch.delenv("HARWING_REPORT_PROCESSES", raising=False)
+    else:
+        monkeypatch.setenv("HARWING_REPORT_PROCESSES", variable)
+    stages = soft_wing.start(load_config(sets=THREE), pathlib.Path("."), True, print)
+    assert not isinstance(stages, soft_wing.SoftWingStages)
