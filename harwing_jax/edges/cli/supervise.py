@@ -17,7 +17,9 @@ import subprocess
 import sys
 import threading
 
-__all__ = ["die_with_parent", "lost_processes", "several_processes", "supervise"]
+from ..processes import die_with_parent
+
+__all__ = ["lost_processes", "several_processes", "supervise"]
 
 CHILD = "HARWING_SUPERVISED"
 """Set in the child's environment: it runs the command itself."""
@@ -55,20 +57,6 @@ def several_processes(argv: list[str]) -> bool:
 def _command(argv: list[str]) -> str:
     words = [a for a in argv if not a.startswith("-")]
     return f"harwing {words[0]}" if words else "harwing"
-
-
-def die_with_parent() -> None:
-    """In the child, before it runs: SIGKILL when this process ends. A supervisor killed
-    outright (SIGKILL, which it cannot pass on) would otherwise leave its child in the run,
-    its heartbeats still going, and the partners waiting on a process nobody watches.
-    Linux only (prctl); elsewhere the child outlives a killed supervisor."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux
-        pass
 
 
 def supervise(argv: list[str]) -> int:

@@ -141,7 +141,7 @@ def start(cfg: Config, out: pathlib.Path, quick: bool, progress) -> SoftWingStag
 def _main(folder: str, out: str, quick: str, parent: str) -> int:
     import signal
 
-    from ..cli.supervise import die_with_parent
+    from ..processes import die_with_parent
 
     die_with_parent()
     if os.getppid() != int(parent):  # it ended before the line above took effect
