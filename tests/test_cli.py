@@ -72,7 +72,7 @@ class _NoSoftWing:
     """The soft-wing stages of the report, left out (tested on their own)."""
 
     def join(self):
-        return {"design": ({}, [], ""), "semi_active": ({}, [], "")}
+        return {"design": ({}, [], ""), "semi_active": ({}, [], ""), "seconds": 0.0}
 
     def stop(self):
         pass
@@ -391,6 +391,11 @@ def test_reproduce_provenance(reproduce_run):
     assert prov["harwing_version"] == harwing_jax.__version__
     assert {"commit", "date_utc", "machine", "python", "jax", "run_time_s"} <= set(prov)
     assert prov["run_time_s"] > 0
+    stages = prov["stage_seconds"]  # every stage in the order run, then the writing
+    assert list(stages)[0].startswith("uncontrolled flutter")
+    assert list(stages)[-1] == "writing the report"
+    assert all(t >= 0 for t in stages.values())
+    assert sum(stages.values()) <= prov["run_time_s"] + 0.5
     saved = json.loads((out / "results.json").read_text())
     assert saved == json.loads((out / "result.json").read_text())
 

@@ -22,7 +22,9 @@ def test_results_come_back_from_the_second_process(tmp_path, monkeypatch):
     stages = soft_wing.start(cfg, tmp_path, True, heard.append)
     assert isinstance(stages, soft_wing.SoftWingStages)
     got = stages.join()
-    assert got == soft_wing.run_here(cfg, tmp_path, heard.append, True)
+    here = soft_wing.run_here(cfg, tmp_path, heard.append, True)
+    assert got.pop("seconds") > 0 and here.pop("seconds") > 0
+    assert got == here
     assert got["design"][0] == {"skipped": "the optimised-design section needs two dampers"}
     assert not pathlib.Path(stages._dir.name).exists()  # its folder is cleaned up
 

@@ -87,7 +87,10 @@ def reproduce(
     if alongside:
         progress(f"stage {n} of {n}: {SOFT_WING[0]}, in a second process alongside")
 
+    started: dict[str, float] = {}
+
     def stage(k: int):
+        started[STAGES[k][0]] = time.perf_counter()
         so_far = time.perf_counter() - began
         rest = sum(left[k:])
         rest = max(rest, soft_left - so_far) if alongside else rest + soft_left
@@ -97,13 +100,13 @@ def reproduce(
         )
 
     try:
-        return _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside)
+        return _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, started)
     except BaseException:
         soft.stop()
         raise
 
 
-def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside) -> dict:
+def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, started):
     stage(0)
     reports, results, rows = stage_paper(cfg, literal)
     stage(1)
@@ -128,7 +131,9 @@ def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside) -
         if alongside
         else f"stage {n} of {n}: {SOFT_WING[0]}"
     )
+    started["the soft-wing stages, or the wait for them"] = time.perf_counter()
     found = soft.join()
+    started["writing the report"] = time.perf_counter()
     design, design_figs, design_text = found["design"]
     results["design"] = design
     semi, semi_figs, semi_text = found["semi_active"]
@@ -168,6 +173,12 @@ def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside) -
         "figures": [str(p.relative_to(out)) for p in figs],
     }
     prov = provenance(time.perf_counter() - began)
+    marks = list(started.items()) + [("end", time.perf_counter())]
+    prov["stage_seconds"] = {
+        name: round(marks[i + 1][1] - t, 1) for i, (name, t) in enumerate(marks[:-1])
+    }
+    prov["soft_wing_seconds"] = round(found["seconds"], 1)
+    prov["soft_wing_alongside"] = alongside
     write_report(out, "harwing reproduce: Hu & Zhou (2007) and beyond", sections, figs, prov)
     result["provenance"] = prov
     write_run(out, result, to_toml(cfg), **arrays)

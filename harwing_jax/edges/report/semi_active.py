@@ -88,6 +88,7 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
         progress(f"semi-active design for {name}")
         rep = semi_active_design(soft, control=name, progress=progress, **search)
         result = rep.to_dict()
+        result.pop("wall_time_s", None)  # the report's times are in its provenance
         figs += save_semi_active_figures(out / f"semi_active_{name}", result)
         rob = rep.robustness
         for which in ("paper", "optimized"):

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 
 from ...config import to_toml
 from ...params import Config
@@ -42,13 +43,16 @@ def parallel_cpus() -> int:
 
 
 def run_here(cfg: Config, out: pathlib.Path, progress, quick: bool) -> dict:
-    """Both stages in this process: {"design": (results, figures, text), "semi_active": ...}."""
+    """Both stages in this process: {"design": (results, figures, text), "semi_active": ...,
+    "seconds": how long they took}."""
     from .design import stage_design
     from .semi_active import stage_semi_active
 
+    began = time.perf_counter()
     return {
         "design": stage_design(cfg, out, progress, quick),
         "semi_active": stage_semi_active(cfg, out, progress, quick),
+        "seconds": time.perf_counter() - began,
     }
 
 
@@ -102,9 +106,13 @@ class SoftWingStages:
                     f"the soft-wing stages of the report failed (exit {code}):\n{said}"
                 )
             found = json.loads(path.read_text())
+            seconds = found.pop("seconds")
             return {
-                k: (r, [pathlib.Path(f) for f in figs], text)
-                for k, (r, figs, text) in found.items()
+                **{
+                    k: (r, [pathlib.Path(f) for f in figs], text)
+                    for k, (r, figs, text) in found.items()
+                },
+                "seconds": seconds,
             }
         finally:
             self._dir.cleanup()
@@ -165,7 +173,9 @@ def _main(folder: str, out: str, quick: str, parent: str) -> int:
         kind = next(k for k in _KINDS if isinstance(error, _KINDS[k]))
         write_json(pathlib.Path(folder) / "error.json", {"kind": kind, "message": str(error)})
         return 1
+    seconds = found.pop("seconds")
     results = {k: (r, [str(f) for f in figs], text) for k, (r, figs, text) in found.items()}
+    results["seconds"] = seconds
     write_json(pathlib.Path(folder) / "results.json", results)
     return 0
 
