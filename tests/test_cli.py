@@ -391,9 +391,9 @@ def test_reproduce_provenance(reproduce_run):
     assert prov["harwing_version"] == harwing_jax.__version__
     assert {"commit", "date_utc", "machine", "python", "jax", "run_time_s"} <= set(prov)
     assert prov["run_time_s"] > 0
-    stages = prov["stage_seconds"]  # every stage in the order run, then the writing
+    stages = prov["stage_seconds"]  # every stage in the order run, then the soft wing's
     assert list(stages)[0].startswith("uncontrolled flutter")
-    assert list(stages)[-1] == "writing the report"
+    assert list(stages)[-1] == "the soft-wing stages, or the wait for them"
     assert all(t >= 0 for t in stages.values())
     assert sum(stages.values()) <= prov["run_time_s"] + 0.5
     saved = json.loads((out / "results.json").read_text())

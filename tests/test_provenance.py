@@ -91,3 +91,8 @@ def test_every_report_figure_has_its_own_caption_and_the_papers_figure():
     assert len(set(texts)) == len(texts)  # no figure borrows another's caption
     assert all(caption_of(p).paper == "" for p in ours)
     assert "17.6" in texts[0] and "between their boundaries" in texts[1]
+    # the scheme and speed of a run are named, from the figure's folder
+    assert "MR at Vmax, 17.6 m/s" in texts[0] and "MR at Vmax" in texts[1]
+    assert "clipped-optimal" in texts[2]
+    forces = caption_of("time_passive_12.5/damper_forces.png").text
+    assert "passive viscous, 12.5 m/s" in forces and "{" not in forces

@@ -29,7 +29,9 @@ def add_parsers(sub) -> None:
         "number, with the version, commit, date, machine and run time; also as "
         "result.json), config.toml, arrays.npz, and the figures in fig3/, literal/, "
         "time_*/, stability/, design/, semi_active_*/; prints the comparison table. The "
-        "full run takes about 17 minutes and 2.9 GB on 2 cores, --quick about 7 minutes.",
+        "full run takes about 11 minutes and 3.6 GB on 2 cores, --quick about 2.5 minutes and "
+        "2.8 GB (a first run, which also compiles; the soft-wing sections run in a second "
+        "process alongside, HARWING_REPORT_PROCESSES=1 keeps them in one).",
     )
     add_common(p)
     p.add_argument(

@@ -31,19 +31,23 @@ from .writer import provenance, write_report
 __all__ = ["STAGES", "reproduce"]
 
 STAGES = (
-    ("uncontrolled flutter, Table 1 read literally, calibration", 10, 10),
-    ("Goland wing and Hodges & Pierce typical section", 5, 5),
-    ("eigenvalue sweeps (Fig. 3)", 10, 3),
-    ("time histories (Figs. 4 and 6-10)", 40, 25),
-    ("stability maps over the initial amplitude", 120, 50),
-    ("linear and semi-active control (the paper's Table 2)", 10, 5),
+    ("uncontrolled flutter, Table 1 read literally, calibration", 20, 13),
+    ("Goland wing and Hodges & Pierce typical section", 12, 8),
+    ("eigenvalue sweeps (Fig. 3)", 6, 5),
+    ("time histories (Figs. 4 and 6-10)", 55, 42),
+    ("stability maps over the initial amplitude", 111, 72),
+    ("linear and semi-active control (the paper's Table 2)", 17, 10),
 )
 """(name, seconds of the full run, seconds of --quick) of the stages this process runs, in
-order, as measured on 2 cores from a cold compilation cache: what the progress estimates
-from. The control rows come after the maps because the MR rows are the maps' rows at the
-configured amplitude."""
+order, as measured on 2 cores from a cold compilation cache beside the soft-wing stages:
+what the progress estimates from. The control rows come after the maps because the MR rows
+are the maps' rows at the configured amplitude."""
 
-SOFT_WING = ("optimised passive design and semi-active placement (soft flexible aileron)", 440, 75)
+SOFT_WING = (
+    "optimised passive design and semi-active placement (soft flexible aileron)",
+    650,
+    132,
+)
 """The soft-wing stages (:mod:`.soft_wing`), which run alongside the others in a second
 process where there are two CPUs (else after them, here)."""
 
@@ -133,7 +137,7 @@ def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, s
     )
     started["the soft-wing stages, or the wait for them"] = time.perf_counter()
     found = soft.join()
-    started["writing the report"] = time.perf_counter()
+    started["end"] = time.perf_counter()
     design, design_figs, design_text = found["design"]
     results["design"] = design
     semi, semi_figs, semi_text = found["semi_active"]
@@ -173,7 +177,7 @@ def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, s
         "figures": [str(p.relative_to(out)) for p in figs],
     }
     prov = provenance(time.perf_counter() - began)
-    marks = list(started.items()) + [("end", time.perf_counter())]
+    marks = list(started.items())
     prov["stage_seconds"] = {
         name: round(marks[i + 1][1] - t, 1) for i, (name, t) in enumerate(marks[:-1])
     }

@@ -104,17 +104,18 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
     (
         "damper_forces.png",
         Caption(
-            "Per damper: the delivered force, the LQG's desired force where the scheme has "
-            "one (dashed; clipped to the panel where the damper cannot deliver it), and the "
-            "command beneath (V for an MR damper, N m for the ideal actuator), for the run "
-            "above."
+            "Per damper, {scheme}, {speed} m/s: the delivered force, the LQG's desired "
+            "force where the scheme has one (dashed; clipped to the panel where the damper "
+            "cannot deliver it), and the command beneath (V for an MR damper, N m for the "
+            "ideal actuator)."
         ),
     ),
     (
         "time_",
         Caption(
-            "Tip histories of this scheme near the paper's clipped-optimal flutter speed "
-            "(17.6 m/s), uncontrolled beneath; a diverged run ends where it was stopped."
+            "Tip histories, {scheme}, {speed} m/s, near the paper's clipped-optimal "
+            "flutter speed (17.6 m/s), uncontrolled beneath; a diverged run ends where it "
+            "was stopped."
         ),
     ),
     (
@@ -127,8 +128,8 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
     (
         "stability/growth_",
         Caption(
-            "Growth rate of the structural energy over (speed, initial amplitude) for one "
-            "scheme; the boundary is where it stops being negative."
+            "Growth rate of the structural energy over (speed, initial amplitude), "
+            "{scheme}; the boundary is where it stops being negative."
         ),
     ),
     (
@@ -154,37 +155,48 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
     (
         "semi_active_landscape.png",
         Caption(
-            "The semi-active boundary over the two damper positions (the landscape of the "
-            "search), with every start's path to the optimised layout."
+            "The semi-active boundary of {scheme} over the two damper positions (the "
+            "landscape of the search), with every start's path to the optimised layout."
         ),
     ),
     (
         "semi_active_robustness.png",
         Caption(
-            "Robust or lucky: the paper and the optimised layouts' boundaries at 3, 10 and 20 "
-            "deg and under the other initial-mode reading."
+            "Robust or lucky, {scheme}: the paper and the optimised layouts' boundaries at 3, "
+            "10 and 20 deg and under the other initial-mode reading."
         ),
     ),
     (
         "/histories.png",
         Caption(
-            "Both layouts at a speed between their boundaries: the paper's does not decay, the "
-            "optimised one does."
+            "Both layouts, {scheme}, at a speed between their boundaries: the paper's "
+            "does not decay, the optimised one does."
         ),
     ),
 )
 """Captions by the figure's path inside the report folder: the first entry that the path
-ends with (a full name) or contains (a folder or prefix) gives it."""
+ends with (a full name) or contains (a folder or prefix) gives it; {scheme} and {speed}
+are read from the path (``time_<scheme>_<speed>/``, ``growth_<scheme>.png``,
+``semi_active_<scheme>/``)."""
+
+
+def _fields(relative: str) -> dict[str, str]:
+    from ..figures.stability import scheme_words
+
+    run = re.search(r"time_([a-z-]+)_([0-9.]+)/", relative)
+    if run:
+        return {"scheme": scheme_words(run[1]), "speed": run[2]}
+    one = re.search(r"growth_([a-z-]+)\.png$|semi_active_([a-z-]+)/", relative)
+    return {"scheme": scheme_words(one[1] or one[2])} if one else {}
 
 
 def caption_of(relative: str) -> Caption:
-    for key, caption in CAPTIONS:
-        if relative.endswith(key):
-            return caption
-    for key, caption in CAPTIONS:
-        if key in relative:
-            return caption
-    return Caption(relative)
+    found = next((c for key, c in CAPTIONS if relative.endswith(key)), None)
+    found = found or next((c for key, c in CAPTIONS if key in relative), Caption(relative))
+    text = found.text
+    for name, value in _fields(relative).items():
+        text = text.replace("{" + name + "}", value)
+    return dataclasses.replace(found, text=text)
 
 
 def _commit() -> str | None:
