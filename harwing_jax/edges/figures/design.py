@@ -11,6 +11,7 @@ import pathlib
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from ..io import write_figure
 
@@ -89,17 +90,25 @@ def map_figure(y1, y2, values, paths, *, name: str, unit: str, best=None):
         p = np.asarray(p)
         p = p[np.all(np.isfinite(p), axis=1)]
         if p.size:
-            colour = "w" if j else "r"
-            label = None if j > 1 else ("configured start" if j == 0 else "other starts")
-            ax.plot(p[:, 0], p[:, 1], "-", color=colour, lw=0.9, label=label)
-            ax.plot(p[0, 0], p[0, 1], "o", color=colour, ms=3,
-                    label="start" if j == 0 else None)  # fmt: skip
-            ax.plot(p[-1, 0], p[-1, 1], "x", color=colour, ms=5,
-                    label="end" if j == 0 else None)  # fmt: skip
+            colour, z = ("w", 2) if j else ("r", 3)  # the configured start on top
+            ax.plot(p[:, 0], p[:, 1], "-", color=colour, lw=0.9, zorder=z)
+            ax.plot(p[0, 0], p[0, 1], "o", color=colour, ms=3, zorder=z)
+            ax.plot(p[-1, 0], p[-1, 1], "x", color=colour, ms=5, zorder=z)
     if best is not None:
-        ax.plot(*best, "*", color="gold", ms=12, mec="k", label="optimum")
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=5,
-              frameon=False)  # fmt: skip
+        ax.plot(*best, "*", color="gold", ms=12, mec="k", zorder=4)
+    # proxies: the white paths would be invisible on the white page below the map
+    handles = [
+        Line2D([], [], color="r", lw=0.9, label="configured start"),
+        Line2D([], [], color="0.55", lw=0.9, label="other starts (white)"),
+        Line2D([], [], color="k", marker="o", ms=3, ls="", label="start"),
+        Line2D([], [], color="k", marker="x", ms=5, ls="", label="end"),
+    ]
+    if best is not None:
+        handles.append(
+            Line2D([], [], color="gold", marker="*", ms=10, mec="k", ls="", label="optimum")
+        )
+    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+              ncol=5, frameon=False)  # fmt: skip
     ax.set_xlabel("y1 (m)")
     ax.set_ylabel("y2 (m)")
     ax.set_title(

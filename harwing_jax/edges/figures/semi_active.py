@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..io import write_figure
+from .stability import scheme_words
 
 __all__ = [
     "histories_figure",
@@ -34,7 +35,7 @@ def landscape_figure(result: dict) -> Figure:
     # a cell around each grid point, cut at the bounds: a table of bisections, not a surface
     edges = np.concatenate([y[:1], (y[1:] + y[:-1]) / 2, y[-1:]])
     mesh = ax.pcolormesh(edges, edges, values.T, cmap="viridis", shading="flat")
-    fig.colorbar(mesh, ax=ax, label=f"{result['control']} boundary (m/s)")
+    fig.colorbar(mesh, ax=ax, label=f"{scheme_words(result['control'])} boundary (m/s)")
     top = result["speeds_m_s"][-1]
     for i in range(y.size):
         for j in range(y.size):
@@ -61,8 +62,8 @@ def landscape_figure(result: dict) -> Figure:
     ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     size = result["initial_size"]
     ax.set_title(
-        f"{result['control']} boundary at {size['value']:g} {size['unit']}, lever arm "
-        f"{land['lever_arm_m']:g} m (symmetric: the dampers are alike)\n"
+        f"{scheme_words(result['control'])} boundary at {size['value']:g} {size['unit']}, "
+        f"lever arm {land['lever_arm_m']:g} m (symmetric: the dampers are alike)\n"
         f"search paths (o start, x end; the lever arm moves too); + : decays up to {top:.3g} m/s",
         fontsize=8,
     )
@@ -96,7 +97,7 @@ def robustness_figure(result: dict) -> Figure:
     ax.minorticks_off()
     ax.set_xlabel(f"initial tip aileron amplitude ({unit})" if unit == "deg" else
                   f"initial structural energy ({unit})")  # fmt: skip
-    ax.set_ylabel(f"{result['control']} boundary (m/s)")
+    ax.set_ylabel(f"{scheme_words(result['control'])} boundary (m/s)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(f"robust or lucky: triangles decay up to {top:.3g} m/s (no boundary below)",
@@ -131,7 +132,10 @@ def histories_figure(speed: float, control: str, runs: dict) -> Figure:
     top.set_ylabel("structural energy / initial")
     top.grid(alpha=0.3)
     top.legend(fontsize=7)
-    top.set_title(f"{control} at {speed:.2f} m/s, between the two layouts' boundaries", fontsize=9)
+    top.set_title(
+        f"{scheme_words(control)} at {speed:.2f} m/s, between the two layouts' boundaries",
+        fontsize=9,
+    )
     bottom.set_ylabel("tip aileron (deg)")
     bottom.set_xlabel("time (s)")
     bottom.grid(alpha=0.3)

@@ -129,7 +129,7 @@ def growth_figure(m: dict, *, title: str = "") -> Figure:
     ax.set_ylabel(_size_label(m["by"]))
     fig.colorbar(mesh, ax=ax, label="energy growth rate (1/s)")
     ax.legend(fontsize=8, frameon=False, loc="upper right")
-    ax.set_title(title or f"{m['control']}: growth rate of the structural energy")
+    ax.set_title(title or f"{scheme_words(m['control'])}: growth rate of the structural energy")
     return fig
 
 
@@ -155,6 +155,6 @@ def save_stability_figures(
     }
     for m in maps:
         figures[f"growth_{m['control']}.png"] = growth_figure(
-            m, title=f"{head}{m['control']}, growth rate of the structural energy"
+            m, title=f"{head}{scheme_words(m['control'])}, growth rate of the structural energy"
         )
     return [write_figure(out / name, fig, dpi) for name, fig in figures.items()]

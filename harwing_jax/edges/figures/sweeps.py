@@ -227,8 +227,11 @@ def root_locus_figure(
             speed = u[i] + t * (u[i + 1] - u[i])
             ax.plot(0.0, w, "*", color="red", ms=12, mec="k", zorder=3,
                     label=None if marked else "crossing into Re > 0")  # fmt: skip
+            # left of the star and above the branches, so that the text stays in the axes
             ax.annotate(f"U = {speed:.3g} m/s, {w:.3g} rad/s", (0.0, w), fontsize=8,
-                        xytext=(8, 10), textcoords="offset points")  # fmt: skip
+                        xytext=(-10, 22), textcoords="offset points", ha="right",
+                        bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.7", lw=0.5),
+                        arrowprops=dict(arrowstyle="-", color="0.4", lw=0.6))  # fmt: skip
             marked = True
     ax.axvline(0.0, color="k", lw=0.8, zorder=1.5)
     if osc.any():

@@ -50,9 +50,12 @@ def tip_history_figure(
                 ax.plot(tb[nb - 1], np.asarray(baseline.tip)[nb - 1, i] * scale, "x",
                         color="0.4", ms=7)  # fmt: skip
         stopped = n < t_run.shape[0]
-        ax.plot(t_run[:n], np.asarray(history.tip)[:n, i] * scale, lw=0.9,
-                label=(label or "run") + (f": diverged, stopped at {t_run[n - 1]:.2f} s"
-                                          if stopped else ""))  # fmt: skip
+        (line,) = ax.plot(t_run[:n], np.asarray(history.tip)[:n, i] * scale, lw=0.9,
+                          label=(label or "run") + (f": diverged, stopped at {t_run[n - 1]:.2f} s"
+                                                    if stopped else ""))  # fmt: skip
+        if stopped:
+            ax.plot(t_run[n - 1], np.asarray(history.tip)[n - 1, i] * scale, "x",
+                    color=line.get_color(), ms=7)  # fmt: skip
         ax.set_ylabel(name)
         ax.grid(True, lw=0.4, alpha=0.5)
     axes[-1].set_xlabel("time (s)")
@@ -109,6 +112,10 @@ def damper_figure(history, *, lever_arm: float, title: str = "", unit: str = "V"
     return fig
 
 
+MR_SCHEMES = ("clipped", "mr-off", "mr-on")
+"""The schemes whose dampers are friction devices (Bouc-Wen): they can hold the aileron."""
+
+
 def save_time_figures(
     out_dir,
     history,
@@ -128,9 +135,16 @@ def save_time_figures(
     words = scheme_words(control)
     head = f"{title}: {words} at {speed:g} m/s" if title else f"{words} at {speed:g} m/s"
     note = ""
+    n = computed(history)
+    rest_deg = float(np.degrees(np.asarray(history.tip)[n - 1, 2]))
     if verdict == "held":
         note = ("held: the MR friction holds the aileron at an offset; the run decays to it "
                 "(not flutter)")  # fmt: skip
+    elif control in MR_SCHEMES and n == np.asarray(history.t).shape[0] and abs(rest_deg) > 0.5:
+        # friction, not a steady deflection of the wing: a reader would ask why it stays
+        note = (
+            f"the MR friction holds the aileron at {rest_deg:.1f} deg once the motion has decayed"
+        )
     figures = {
         "tip_histories.png": tip_history_figure(
             history, baseline, label=words, title=head, held_note=note
