@@ -31,7 +31,8 @@ _PREFIX = "soft wing: "
 
 _KINDS = {"ValueError": ValueError, "OSError": OSError, "FloatingPointError": ArithmeticError}
 """The errors a command reports in one line (``cli.common.EXPECTED_ERRORS``), by the name
-under which the child passes them on; anything else is a bug and keeps its traceback."""
+under which the child passes them on and this process raises them anew (an arithmetic
+error as a FloatingPointError); anything else is a bug and keeps its traceback."""
 
 
 def parallel_cpus() -> int:
@@ -96,10 +97,8 @@ class SoftWingStages:
             path, error = folder / "results.json", folder / "error.json"
             if error.exists():
                 said = json.loads(error.read_text())
-                kind = {"ValueError": ValueError, "OSError": OSError}.get(
-                    said["kind"], FloatingPointError
-                )
-                raise kind(said["message"])
+                kind = _KINDS[said["kind"]]
+                raise (FloatingPointError if kind is ArithmeticError else kind)(said["message"])
             if code != 0 or not path.exists():
                 said = "\n".join(self._tail[-8:]) or "nothing on stderr"
                 raise RuntimeError(
