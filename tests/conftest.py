@@ -16,6 +16,12 @@ jax.config.update("jax_enable_x64", True)
 # commands the tests start as processes then compile a program that another has compiled
 # once, not again.
 enable_compilation_cache()
+# Only programs that take a second or more to compile are written (126 of the 1533 a whole
+# run wrote with no floor, and nearly all of the compile time it saves): twice in five
+# runs of the suite a worker aborted natively inside JAX's executable.serialize() while
+# writing an entry, a fault of the cache writer not found or fixed here; fewer writes,
+# fewer chances of it. The command line and the Python API still write every program.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 
