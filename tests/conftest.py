@@ -12,16 +12,16 @@ from harwing_jax.services.resources import enable_compilation_cache
 os.environ.setdefault("HARWING_CACHE_DIR", tempfile.mkdtemp(prefix="harwing-test-cache-"))
 
 jax.config.update("jax_enable_x64", True)
-# On from the start, as the command line turns it on: the two workers of `-n auto` and the
-# commands the tests start as processes then compile a program that another has compiled
-# once, not again.
+# The cache folder is set up as the command line sets it up (the commands the tests start as
+# processes write and read it, and the exported programs of services/aot.py, StableHLO
+# rather than executables, are shared through it), but the workers themselves keep JAX's
+# executable cache off. Three times in six runs of the suite a worker aborted natively
+# inside JAX's executable.serialize() while writing an entry (tests/test_regression_pins.py
+# twice, tests/test_design_search.py once; the last with only programs of 1 s or more
+# written). The fault is the cache writer's (XLA's CPU executables do not serialise
+# reliably, services/aot.py); it is not found or fixed here.
 enable_compilation_cache()
-# Only programs that take a second or more to compile are written (126 of the 1533 a whole
-# run wrote with no floor, and nearly all of the compile time it saves): twice in five
-# runs of the suite a worker aborted natively inside JAX's executable.serialize() while
-# writing an entry, a fault of the cache writer not found or fixed here; fewer writes,
-# fewer chances of it. The command line and the Python API still write every program.
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+jax.config.update("jax_enable_compilation_cache", False)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 
