@@ -451,3 +451,10 @@ def test_every_re_export_is_public_where_it_is_defined():
         module = importlib.import_module(name.removesuffix(".__init__"))
         for item in getattr(module, "__all__", ()):
             assert hasattr(module, item), f"{module.__name__}.__all__ names missing {item}"
+
+
+def test_the_figures_friction_schemes_are_the_nonlinear_schemes():
+    from harwing_jax.control import NONLINEAR_NAMES
+    from harwing_jax.edges.figures.time_histories import MR_SCHEMES
+
+    assert MR_SCHEMES == NONLINEAR_NAMES

@@ -452,8 +452,10 @@ def test_reproduce_control_stage_without_an_uncontrolled_flutter_point(monkeypat
     from harwing_jax.edges.report import control as reproduce
     from harwing_jax.services import timedomain
 
-    monkeypatch.setattr(timedomain, "semi_active_flutter", lambda cfg, name: None)
-    monkeypatch.setattr(reproduce.dataclasses, "asdict", lambda v: {"flutter_speed_m_s": None})
+    def unfound(cfg, name):
+        return timedomain.SemiActiveFlutter(name, False, "stubbed", None, None, [], [])
+
+    monkeypatch.setattr(timedomain, "semi_active_flutter", unfound)
     cfg = load_config(sets=["flutter.speed_max=8"])
     main = api.flutter(cfg)
     assert not main.found

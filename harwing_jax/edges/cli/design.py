@@ -175,10 +175,8 @@ def cmd_optimize(args) -> dict:
         given.append("--devices")
     if given:
         whom = "the semi-active-speed objective" if semi_active else "this objective"
-        use = "" if semi_active else " (they belong to --objective semi-active-speed)"
-        if not semi_active and len(given) == 1:
-            use = " (it belongs to --objective semi-active-speed)"
-        them = "it" if len(given) == 1 else "them"
+        them, belong = ("it", "belongs") if len(given) == 1 else ("them", "belong")
+        use = "" if semi_active else f" ({them} {belong} to --objective semi-active-speed)"
         raise ValueError(f"{', '.join(given)}: {whom} has no use for {them}{use}")
     cfg = load(args)
     if semi_active:

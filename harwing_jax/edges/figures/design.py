@@ -2,7 +2,7 @@
 and for two dampers the objective over (y1, y2) with the optimiser's paths.
 
 Plain arrays in, :class:`matplotlib.figure.Figure` out (no pyplot state), as in
-:mod:`.plots`.
+:mod:`.sweeps`.
 """
 
 from __future__ import annotations

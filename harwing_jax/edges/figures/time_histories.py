@@ -113,7 +113,9 @@ def damper_figure(history, *, lever_arm: float, title: str = "", unit: str = "V"
 
 
 MR_SCHEMES = ("clipped", "mr-off", "mr-on")
-"""The schemes whose dampers are friction devices (Bouc-Wen): they can hold the aileron."""
+"""The schemes whose dampers are friction devices (Bouc-Wen): they can hold the aileron.
+``harwing_jax.control.NONLINEAR_NAMES`` by name (a test keeps them equal), written out
+because the figures import nothing that imports JAX."""
 
 
 def save_time_figures(

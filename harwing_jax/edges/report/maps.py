@@ -8,11 +8,13 @@ import pathlib
 
 import numpy as np
 
-from ...params import Config
+from ...control import NONLINEAR_NAMES
+from ...params import INITIAL_MODES, Config
 
 __all__ = ["AMPLITUDES", "SPEEDS", "stage_maps"]
 
-SCHEMES = ("clipped", "mr-off", "mr-on")
+SCHEMES = NONLINEAR_NAMES
+"""The semi-active schemes: clipped-optimal, MR at 0 V and at Vmax."""
 AMPLITUDES = (1.0, 3.0, 10.0, 20.0)
 """deg of initial tip aileron; 10 is the paper's Fig. 4."""
 SPEEDS = (10.0, 34.0, 13)
@@ -40,7 +42,7 @@ def stage_maps(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
         progress(f"stability map of {name} over {len(amplitudes)} amplitudes")
         maps[name] = stability_map(cfg, name, speeds, list(amplitudes), progress=progress)
     mode = cfg.simulation.initial_mode
-    other = "at-speed" if mode == "at-flutter-speed" else "at-flutter-speed"
+    other = next(m for m in INITIAL_MODES if m != mode)
     other_cfg = dataclasses.replace(
         cfg, simulation=dataclasses.replace(cfg.simulation, initial_mode=other)
     )

@@ -71,6 +71,46 @@ def _landscape_arrays(semi: dict, arrays: dict) -> None:
             )
 
 
+class _Clock:
+    """Stage k of N with an estimate of the time left, and the seconds of every stage for
+    the provenance. ``alongside``: the soft-wing stages run in a second process, so what is
+    left is the longer of the two groups; otherwise they come after the others."""
+
+    def __init__(self, quick: bool, progress):
+        self.began = time.perf_counter()
+        self.left = [t[2] if quick else t[1] for t in STAGES]
+        self.soft = SOFT_WING[2] if quick else SOFT_WING[1]
+        self.alongside, self.progress = False, progress
+        self.n = len(STAGES) + 1
+        self.marks: dict[str, float] = {}
+
+    def so_far(self) -> float:
+        return time.perf_counter() - self.began
+
+    def stage(self, k: int) -> None:
+        self.marks[STAGES[k][0]] = time.perf_counter()
+        rest = sum(self.left[k:])
+        rest = max(rest, self.soft - self.so_far()) if self.alongside else rest + self.soft
+        self.progress(
+            f"stage {k + 1} of {self.n}: {STAGES[k][0]} (about {rest:.0f} s left, "
+            f"{self.so_far():.0f} s so far)"
+        )
+
+    def soft_wing(self) -> None:
+        self.marks["the soft-wing stages, or the wait for them"] = time.perf_counter()
+        self.progress(
+            f"stage {self.n} of {self.n}: waiting for the soft-wing stages "
+            f"({self.so_far():.0f} s so far)"
+            if self.alongside
+            else f"stage {self.n} of {self.n}: {SOFT_WING[0]}"
+        )
+
+    def stage_seconds(self) -> dict[str, float]:
+        """Seconds from each mark to the next, the last to now."""
+        marks = [*self.marks.items(), ("end", time.perf_counter())]
+        return {name: round(marks[i + 1][1] - t, 1) for i, (name, t) in enumerate(marks[:-1])}
+
+
 def reproduce(
     cfg: Config,
     out: str | pathlib.Path,
@@ -81,63 +121,40 @@ def reproduce(
     ``result.json``), ``config.toml``, ``arrays.npz`` and the figures into ``out``, and
     return the results. ``quick``: the same report on smaller grids."""
     out = pathlib.Path(out)
-    began = time.perf_counter()
-    literal = presets.hu_zhou_2007_literal()
-    n = len(STAGES) + 1
-    left = [t[2] if quick else t[1] for t in STAGES]
-    soft_left = SOFT_WING[2] if quick else SOFT_WING[1]
+    clock = _Clock(quick, progress)  # the run's time counts from here
     soft = start_soft_wing(cfg, out, quick, progress)
-    alongside = isinstance(soft, SoftWingStages)
-    if alongside:
-        progress(f"stage {n} of {n}: {SOFT_WING[0]}, in a second process alongside")
-
-    started: dict[str, float] = {}
-
-    def stage(k: int):
-        started[STAGES[k][0]] = time.perf_counter()
-        so_far = time.perf_counter() - began
-        rest = sum(left[k:])
-        rest = max(rest, soft_left - so_far) if alongside else rest + soft_left
-        progress(
-            f"stage {k + 1} of {n}: {STAGES[k][0]} (about {rest:.0f} s left, "
-            f"{so_far:.0f} s so far)"
-        )
-
+    clock.alongside = isinstance(soft, SoftWingStages)
+    if clock.alongside:
+        progress(f"stage {clock.n} of {clock.n}: {SOFT_WING[0]}, in a second process alongside")
     try:
-        return _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, started)
+        return _stages(cfg, out, progress, quick, soft, clock)
     except BaseException:
         soft.stop()
         raise
 
 
-def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, started):
-    stage(0)
+def _stages(cfg: Config, out: pathlib.Path, progress, quick: bool, soft, clock: _Clock):
+    literal = presets.hu_zhou_2007_literal()
+    clock.stage(0)
     reports, results, rows = stage_paper(cfg, literal)
-    stage(1)
+    clock.stage(1)
     bench, bench_rows = stage_benchmarks()
     results.update(bench)
-    stage(2)
+    clock.stage(2)
     figs, arrays = stage_sweeps(cfg, literal, reports, out, quick)
-    stage(3)
+    clock.stage(3)
     figs += stage_time_histories(cfg, out, arrays)
-    stage(4)
+    clock.stage(4)
     maps, map_figs, map_text = stage_maps(cfg, out, progress, quick)
     results["stability_maps"] = maps
     _map_arrays(maps, arrays)
-    stage(5)
+    clock.stage(5)
     control, control_rows = stage_control(cfg, reports[0], progress, maps.get("maps"))
     results["control"] = control
     rows += bench_rows + control_rows
-    n = len(STAGES) + 1
-    progress(
-        f"stage {n} of {n}: waiting for the soft-wing stages ({time.perf_counter() - began:.0f}"
-        " s so far)"
-        if alongside
-        else f"stage {n} of {n}: {SOFT_WING[0]}"
-    )
-    started["the soft-wing stages, or the wait for them"] = time.perf_counter()
+    clock.soft_wing()
     found = soft.join()
-    started["end"] = time.perf_counter()
+    seconds = clock.stage_seconds()
     design, design_figs, design_text = found["design"]
     results["design"] = design
     semi, semi_figs, semi_text = found["semi_active"]
@@ -176,13 +193,10 @@ def _stages(cfg, literal, out, progress, quick, stage, soft, began, alongside, s
         "report": "report.html",
         "figures": [str(p.relative_to(out)) for p in figs],
     }
-    prov = provenance(time.perf_counter() - began)
-    marks = list(started.items())
-    prov["stage_seconds"] = {
-        name: round(marks[i + 1][1] - t, 1) for i, (name, t) in enumerate(marks[:-1])
-    }
+    prov = provenance(clock.so_far())
+    prov["stage_seconds"] = seconds
     prov["soft_wing_seconds"] = round(found["seconds"], 1)
-    prov["soft_wing_alongside"] = alongside
+    prov["soft_wing_alongside"] = clock.alongside
     write_report(out, "harwing reproduce: Hu & Zhou (2007) and beyond", sections, figs, prov)
     result["provenance"] = prov
     write_run(out, result, to_toml(cfg), **arrays)
