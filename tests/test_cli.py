@@ -72,7 +72,7 @@ class _NoSoftWing:
     """The soft-wing stages of the report, left out (tested on their own)."""
 
     def join(self):
-        return {"design": ({}, [], ""), "semi_active": ({}, [], ""), "seconds": 0.0}
+        return {"design": ({}, [], "", {}), "semi_active": ({}, [], "", {}), "seconds": 0.0}
 
     def stop(self):
         pass
@@ -526,6 +526,9 @@ def test_reproduce_figures(reproduce_run):
         assert_png(out / rel)
     with np.load(out / "arrays.npz") as npz:
         assert npz["eigenvalues"].shape[0] == npz["speeds"].shape[0]
+        # the literal wing's figures have their arrays too
+        assert npz["literal_eigenvalues"].shape[0] == npz["literal_speeds"].shape[0]
+        assert npz["literal_speeds"][-1] < 1.0  # the literal wing's sweep, not the main one
 
 
 # --------------------------------------------------------------------------- invalid input

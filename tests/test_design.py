@@ -309,7 +309,7 @@ def test_reproduce_design_section(soft, tmp_path):
     from harwing_jax.edges.report import design
 
     cfg = hw.load_config("hu-zhou-2007")
-    result, figures, text = design.stage_design(cfg, tmp_path, None)
+    result, figures, text, arrays = design.stage_design(cfg, tmp_path, None)
     assert result["optimized"]["flutter_speed_m_s"] > result["initial"]["flutter_speed_m_s"]
     assert "## Optimised design" in text and "| optimised |" in text
     assert {f.name for f in figures} == {
@@ -317,6 +317,13 @@ def test_reproduce_design_section(soft, tmp_path):
         "damper_layout.png",
         "objective_map.png",
     }
+    # arrays.npz holds what the figures draw: the history per start, the objective map
+    starts = len(result["starts"])
+    assert arrays["design_history_objective"].shape[0] == starts
+    history = arrays["design_history_objective"]
+    assert arrays["design_history_kkt_residual"].shape == history.shape
+    n1, n2 = arrays["design_map_y1_m"].size, arrays["design_map_y2_m"].size
+    assert arrays["design_map_objective"].shape == (n1, n2)
 
 
 @pytest.mark.parametrize("smooth", [False, True])

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import pathlib
 
+import numpy as np
+
 from ...params import Config
 from .semi_active import DESIGN_WING, soft_wing
 from .table import fmt
@@ -13,12 +15,13 @@ __all__ = ["stage_design"]
 
 
 def stage_design(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
-    """The optimised passive design against the paper's layout, same total size."""
+    """(results, figures, markdown, arrays) of the optimised passive design against the
+    paper's layout, same total size; the arrays are the figures' (``design_*``)."""
     from ...services.design import objective_map, optimize
     from ..figures.design import save_design_figures
 
     if cfg.dampers.n_dampers != 2:
-        return {"skipped": "the optimised-design section needs two dampers"}, [], ""
+        return {"skipped": "the optimised-design section needs two dampers"}, [], "", {}
     soft = soft_wing(cfg)
     rep = optimize(soft, progress=progress, starts=2 if quick else None)
     result = rep.to_dict()
@@ -26,6 +29,14 @@ def stage_design(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
     figs = save_design_figures(
         out / "design", result, rep.history, float(soft.wing.semispan), grid
     )
+    y1, y2, values, _ = grid  # the paths are in the results' starts
+    arrays = {
+        "design_history_objective": np.asarray(rep.history.objective, float),
+        "design_history_kkt_residual": np.asarray(rep.history.kkt_residual, float),
+        "design_map_y1_m": np.asarray(y1, float),
+        "design_map_y2_m": np.asarray(y2, float),
+        "design_map_objective": np.asarray(values, float),
+    }
     a, b = rep.initial, rep.optimized
 
     def cells(d):
@@ -53,4 +64,4 @@ def stage_design(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
             "",
         ]
     )
-    return result, figs, text
+    return result, figs, text, arrays

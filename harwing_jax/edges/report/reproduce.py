@@ -60,17 +60,6 @@ def _map_arrays(maps: dict, arrays: dict) -> None:
         arrays[f"map_{key}_amplitudes_deg"] = np.asarray(m["amplitudes_deg"], float)
 
 
-def _landscape_arrays(semi: dict, arrays: dict) -> None:
-    for name, r in semi.items():
-        if isinstance(r, dict) and r.get("landscape"):
-            key = name.replace("-", "_")
-            land = r["landscape"]["boundary_m_s"]
-            arrays[f"semi_active_{key}_landscape_y_m"] = np.asarray(r["landscape"]["y_m"])
-            arrays[f"semi_active_{key}_landscape_m_s"] = np.array(
-                [[np.nan if v is None else v for v in row] for row in land], float
-            )
-
-
 class _Clock:
     """Stage k of N with an estimate of the time left, and the seconds of every stage for
     the provenance. ``alongside``: the soft-wing stages run in a second process, so what is
@@ -155,11 +144,12 @@ def _stages(cfg: Config, out: pathlib.Path, progress, quick: bool, soft, clock: 
     clock.soft_wing()
     found = soft.join()
     seconds = clock.stage_seconds()
-    design, design_figs, design_text = found["design"]
+    design, design_figs, design_text, design_arrays = found["design"]
     results["design"] = design
-    semi, semi_figs, semi_text = found["semi_active"]
+    semi, semi_figs, semi_text, semi_arrays = found["semi_active"]
     results["semi_active_design"] = semi
-    _landscape_arrays(semi, arrays)
+    arrays.update(design_arrays)
+    arrays.update(semi_arrays)
     figs += map_figs + design_figs + semi_figs
     sections = [
         f"Configuration: `{cfg.name}` (resolved in `config.toml`)"

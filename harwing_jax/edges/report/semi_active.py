@@ -56,8 +56,8 @@ QUICK = {"landscape": 3, "starts": 2, "steps": 3}
 
 
 def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = False):
-    """(results, figures, markdown) of the semi-active design for each of SCHEMES (MR Vmax
-    alone with ``quick``)."""
+    """(results, figures, markdown, arrays) of the semi-active design for each of SCHEMES
+    (MR Vmax alone with ``quick``); the arrays are the figures' (``semi_active_<scheme>_*``)."""
     search = QUICK if quick else SEARCH
     schemes = SCHEMES[:1] if quick else SCHEMES
     from ...services.design import semi_active_design
@@ -68,9 +68,9 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
     from ..io import write_figure
 
     if cfg.dampers.n_dampers != 2:
-        return {"skipped": "the semi-active design section needs two dampers"}, [], ""
+        return {"skipped": "the semi-active design section needs two dampers"}, [], "", {}
     soft = soft_wing(cfg)
-    results, figs = {}, []
+    results, figs, arrays = {}, [], {}
     lines = [
         "## Dampers placed for the semi-active boundary",
         "",
@@ -90,7 +90,17 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
         result = rep.to_dict()
         result.pop("wall_time_s", None)  # the report's times are in its provenance
         figs += save_semi_active_figures(out / f"semi_active_{name}", result)
+        key = f"semi_active_{name.replace('-', '_')}"
         rob = rep.robustness
+        if result.get("landscape"):
+            land = result["landscape"]
+            arrays[f"{key}_landscape_y_m"] = np.asarray(land["y_m"], float)
+            arrays[f"{key}_landscape_m_s"] = np.array(land["boundary_m_s"], dtype=float)
+        arrays[f"{key}_robustness_sizes"] = np.asarray(rob["sizes"], float)
+        for which in ("paper", "optimized"):
+            arrays[f"{key}_robustness_{which}_m_s"] = np.array(
+                rob["boundary_m_s"][which], dtype=float
+            )
         for which in ("paper", "optimized"):
             d = result[which]
             speeds = result["speeds_m_s"]
@@ -115,6 +125,8 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
                 end = int(end_index(h)) + 1  # a diverged run's held states are not drawn
                 runs[label] = (np.asarray(h.t)[:end], np.asarray(h.energy)[:end],
                                np.asarray(h.tip[:end, 2]), r.verdict)  # fmt: skip
+                for field, v in zip(("t", "energy", "aileron"), runs[label][:3], strict=True):
+                    arrays[f"{key}_histories_{which}_{field}"] = v
                 result[f"{which}_at_{speed:.3f}_m_s"] = r.verdict
             figs.append(
                 write_figure(
@@ -126,4 +138,4 @@ def stage_semi_active(cfg: Config, out: pathlib.Path, progress, quick: bool = Fa
         result["verdict"] = rob.get("verdict")
         results[name] = result
     lines += [""] + [f"- {name}: {results[name]['verdict']}." for name in schemes] + [""]
-    return results, figs, "\n".join(lines) + "\n"
+    return results, figs, "\n".join(lines) + "\n", arrays

@@ -21,6 +21,8 @@ import tempfile
 import threading
 import time
 
+import numpy as np
+
 from ...config import to_toml
 from ...params import Config
 
@@ -44,8 +46,8 @@ def parallel_cpus() -> int:
 
 
 def run_here(cfg: Config, out: pathlib.Path, progress, quick: bool) -> dict:
-    """Both stages in this process: {"design": (results, figures, text), "semi_active": ...,
-    "seconds": how long they took}."""
+    """Both stages in this process: {"design": (results, figures, text, arrays),
+    "semi_active": ..., "seconds": how long they took}."""
     from .design import stage_design
     from .semi_active import stage_semi_active
 
@@ -108,8 +110,8 @@ class SoftWingStages:
             seconds = found.pop("seconds")
             return {
                 **{
-                    k: (r, [pathlib.Path(f) for f in figs], text)
-                    for k, (r, figs, text) in found.items()
+                    k: (r, [pathlib.Path(f) for f in figs], text, _arrays(arrays))
+                    for k, (r, figs, text, arrays) in found.items()
                 },
                 "seconds": seconds,
             }
@@ -122,6 +124,11 @@ class SoftWingStages:
             self._child.kill()
             self._child.wait()
         self._dir.cleanup()
+
+
+def _arrays(lists: dict) -> dict:
+    # JSON wrote NaN as null; float arrays read it back as NaN
+    return {k: np.array(v, dtype=float) for k, v in lists.items()}
 
 
 class _Here:
@@ -173,7 +180,7 @@ def _main(folder: str, out: str, quick: str, parent: str) -> int:
         write_json(pathlib.Path(folder) / "error.json", {"kind": kind, "message": str(error)})
         return 1
     seconds = found.pop("seconds")
-    results = {k: (r, [str(f) for f in figs], text) for k, (r, figs, text) in found.items()}
+    results = {k: (r, [str(f) for f in fs], text, a) for k, (r, fs, text, a) in found.items()}
     results["seconds"] = seconds
     write_json(pathlib.Path(folder) / "results.json", results)
     return 0

@@ -45,4 +45,10 @@ def stage_sweeps(cfg: Config, literal: Config, reports, out: pathlib.Path, quick
         flutter_speed=lit.flutter_speed_m_s,
         title="Table 1 read literally",
     )
-    return figs, {"speeds": np.asarray(sw.speeds), "eigenvalues": np.asarray(sw.eigenvalues)}
+    arrays = {
+        "speeds": np.asarray(sw.speeds),
+        "eigenvalues": np.asarray(sw.eigenvalues),
+        "literal_speeds": np.asarray(lit_sw.speeds),
+        "literal_eigenvalues": np.asarray(lit_sw.eigenvalues),
+    }
+    return figs, arrays
