@@ -315,7 +315,7 @@ def test_reproduce_report(reproduce_run):
     assert all(len(row) == len(rows[0]) for row in rows)
     # every figure embedded under a numbered caption, the paper's figure named where it has one
     figures = r["figures"]
-    assert len(figures) == 8
+    assert len(figures) == 4 + 4 + 2 + 2  # Fig. 3, the literal wing, V-g/V-f passive, active
     for k, name in enumerate(figures, start=1):
         assert f"![Figure {k}]({name})" in report
     assert "**Figure 1.** " in report and "the paper's Fig. 3(a)" in report
@@ -522,9 +522,12 @@ def test_reproduce_figures(reproduce_run):
     for name in FIGURES:
         assert f"fig3/{name}" in r["figures"]
         assert_png(out / "fig3" / name)
+    for control in ("passive", "active"):  # V-g and V-f of the closed loops too
+        assert {f"sweep_{control}/vg.png", f"sweep_{control}/vf.png"} <= set(r["figures"])
     for rel in r["figures"]:
         assert_png(out / rel)
     with np.load(out / "arrays.npz") as npz:
+        assert npz["active_eigenvalues"].shape[1] > npz["passive_eigenvalues"].shape[1]
         assert npz["eigenvalues"].shape[0] == npz["speeds"].shape[0]
         # the literal wing's figures have their arrays too
         assert npz["literal_eigenvalues"].shape[0] == npz["literal_speeds"].shape[0]

@@ -63,6 +63,32 @@ CAPTIONS: tuple[tuple[str, Caption], ...] = (
         ),
     ),
     (
+        "sweep_passive/vg.png",
+        Caption(
+            "V-g with the passive viscous dampers (Eq. 26 sizes): a branch crosses zero at "
+            "the table's passive flutter speed, later than uncontrolled. The dampers make the "
+            "aileron mode real (not drawn) over part of the range, so its oscillatory pieces "
+            "are separate branches; each branch is named by the nearest structural mode."
+        ),
+    ),
+    (
+        "sweep_passive/vf.png",
+        Caption("V-f with the passive viscous dampers: the mode frequencies against airspeed."),
+    ),
+    (
+        "sweep_active/vg.png",
+        Caption(
+            "V-g with the active LQG, its design fixed at the uncontrolled flutter speed: "
+            "the closed loop's branches, the estimator's included (named by the nearest "
+            "structural mode, so a mode and its estimate can share a name); flutter where one "
+            "crosses zero, at the active row's speed."
+        ),
+    ),
+    (
+        "sweep_active/vf.png",
+        Caption("V-f with the active LQG, design fixed at the uncontrolled flutter speed."),
+    ),
+    (
         "literal/",
         Caption(
             "The same analysis with Table 1 read literally: its stiffnesses put flutter at "
